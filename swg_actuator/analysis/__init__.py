@@ -1,0 +1,1 @@
+"""Response analysis: phase lag, amplitude ratio, distortion, step figures."""
