@@ -1,0 +1,235 @@
+"""Rebuild a bag after the recorder died: salvage complete chunks, rewrite metadata.yaml.
+
+Usage::
+
+    python -m swg_actuator.bag.recover BAG
+
+A killed recorder leaves an MCAP without summary and footer. This tool reads the file
+sequentially with the mcap stream reader until the first incomplete record, rewrites the
+records it got into a complete MCAP (the damaged original is kept as
+``<file>.truncated``) and writes ``metadata.yaml`` with the real counts. A complete bag
+only gets its metadata.yaml regenerated.
+"""
+
+import argparse
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import sys
+
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+import yaml
+
+from .reader import _check_mcap_file, BagError, MCAP_MAGIC
+from .writer import metadata_dict, write_metadata
+
+__all__ = ['recover', 'RecoveryReport', 'qos_to_v9', 'main']
+
+# metadata v8 and older (and MCAP channel metadata written by older rosbag2) store QoS
+# policies as rmw enum integers; v9 wants their names.
+_ENUM_NAMES = {
+    'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
+    'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown',
+                    4: 'best_available'},
+    'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown',
+                   4: 'best_available'},
+    'liveliness': {0: 'system_default', 1: 'automatic', 2: 'manual_by_node',
+                   3: 'manual_by_topic', 4: 'unknown', 5: 'best_available'},
+}
+
+
+def qos_to_v9(text):
+    """Parse a channel's ``offered_qos_profiles`` YAML into metadata-v9 dicts (names)."""
+    try:
+        profiles = yaml.safe_load(text) if text else []
+    except yaml.YAMLError:
+        return []
+    out = []
+    for p in profiles or []:
+        if not isinstance(p, dict):
+            continue
+        q = dict(p)
+        for key, names in _ENUM_NAMES.items():
+            if isinstance(q.get(key), int):
+                q[key] = names.get(q[key], 'unknown')
+        out.append(q)
+    return out
+
+
+@dataclass
+class RecoveryReport:
+    """What :func:`recover` did.
+
+    Attributes
+    ----------
+    bag : Path
+        Bag directory.
+    files : list of str
+        Storage files in the rebuilt bag.
+    rebuilt : list of str
+        Files that were truncated and rewritten.
+    message_count : int
+        Messages in the bag after recovery.
+    counts : dict
+        Messages per topic.
+    """
+
+    bag: Path
+    files: list = field(default_factory=list)
+    rebuilt: list = field(default_factory=list)
+    message_count: int = 0
+    counts: dict = field(default_factory=dict)
+
+
+def _scan(path):
+    """Yield the records of a possibly truncated MCAP up to the first incomplete one."""
+    with open(path, 'rb') as fh:
+        reader = StreamReader(fh, validate_crcs=True)
+        it = iter(reader.records)
+        while True:
+            try:
+                rec = next(it)
+            except StopIteration:
+                return
+            except Exception:  # noqa: BLE001 - any failure marks the end of usable data
+                return
+            yield rec
+
+
+def _salvage(src, dst):
+    """Copy schemas, channels and messages of ``src`` into a complete MCAP ``dst``."""
+    schema_map, channels, counts = {}, {}, {}
+    start = end = None
+    with open(dst, 'wb') as out:
+        w = Writer(out, compression=CompressionType.ZSTD)
+        w.start(profile='ros2', library='swg_actuator recover (mcap python)')
+        pending_channels = {}
+        for rec in _scan(src):
+            if isinstance(rec, Schema):
+                if rec.id not in schema_map:
+                    schema_map[rec.id] = (w.register_schema(rec.name, rec.encoding, rec.data),
+                                          rec.name)
+            elif isinstance(rec, Channel):
+                pending_channels.setdefault(rec.id, rec)
+            elif isinstance(rec, Message):
+                ch = channels.get(rec.channel_id)
+                if ch is None:
+                    c = pending_channels.get(rec.channel_id)
+                    if c is None or c.schema_id not in schema_map:
+                        continue  # message of a channel whose definition was lost
+                    new_id = w.register_channel(c.topic, c.message_encoding,
+                                                schema_map[c.schema_id][0], c.metadata)
+                    ch = channels[rec.channel_id] = (new_id, c)
+                w.add_message(ch[0], rec.log_time, rec.data, rec.publish_time, rec.sequence)
+                counts[rec.channel_id] = counts.get(rec.channel_id, 0) + 1
+                start = rec.log_time if start is None else min(start, rec.log_time)
+                end = rec.log_time if end is None else max(end, rec.log_time)
+        w.finish()
+    topics = [{'name': c.topic, 'type': schema_map[c.schema_id][1],
+               'serialization_format': c.message_encoding,
+               'offered_qos_profiles': qos_to_v9(c.metadata.get('offered_qos_profiles', '')),
+               'type_description_hash': c.metadata.get('topic_type_hash', ''),
+               'message_count': counts[cid]} for cid, (_, c) in channels.items()]
+    return topics, start, end
+
+
+def _summarize(path):
+    """Topics and time range of a complete MCAP from its summary section."""
+    with open(path, 'rb') as fh:
+        s = make_reader(fh).get_summary()
+    counts = s.statistics.channel_message_counts
+    topics = [{'name': c.topic, 'type': s.schemas[c.schema_id].name,
+               'serialization_format': c.message_encoding,
+               'offered_qos_profiles': qos_to_v9(c.metadata.get('offered_qos_profiles', '')),
+               'type_description_hash': c.metadata.get('topic_type_hash', ''),
+               'message_count': counts.get(cid, 0)} for cid, c in s.channels.items()]
+    st = s.statistics
+    has = st.message_count > 0
+    start = st.message_start_time if has else None
+    end = st.message_end_time if has else None
+    return topics, start, end
+
+
+def recover(bag):
+    """Make ``bag`` readable again and rewrite its metadata.yaml.
+
+    Parameters
+    ----------
+    bag : str or Path
+        Bag directory (or its .mcap file).
+
+    Returns
+    -------
+    RecoveryReport
+
+    Raises
+    ------
+    BagError
+        If there is nothing to recover (missing path, no MCAP, not MCAP data).
+    """
+    bag = Path(bag)
+    if bag.is_file():
+        bag = bag.parent
+    if not bag.is_dir():
+        raise BagError(f'bag not found: {bag}')
+    files = sorted(p for p in bag.glob('*.mcap'))
+    if not files:
+        raise BagError(f'no .mcap file in {bag}')
+    report = RecoveryReport(bag=bag)
+    all_topics, file_infos = {}, []
+    for f in files:
+        try:
+            _check_mcap_file(f, bag)
+            complete = True
+        except BagError:
+            with open(f, 'rb') as fh:
+                head = fh.read(len(MCAP_MAGIC))
+            if head != MCAP_MAGIC:
+                raise BagError(f'{f} is not MCAP data, cannot recover it') from None
+            complete = False
+        if complete:
+            topics, start, end = _summarize(f)
+        else:
+            tmp = f.with_name(f.name + '.recovering')
+            topics, start, end = _salvage(f, tmp)
+            os.replace(f, f.with_name(f.name + '.truncated'))
+            os.replace(tmp, f)
+            report.rebuilt.append(f.name)
+        n = sum(t['message_count'] for t in topics)
+        file_infos.append({'path': f.name, 'start_ns': start or 0, 'end_ns': end or 0,
+                           'message_count': n})
+        for t in topics:
+            if t['name'] in all_topics:
+                all_topics[t['name']]['message_count'] += t['message_count']
+            else:
+                all_topics[t['name']] = t
+    write_metadata(bag, metadata_dict(file_infos, list(all_topics.values())))
+    report.files = [fi['path'] for fi in file_infos]
+    report.message_count = sum(fi['message_count'] for fi in file_infos)
+    report.counts = {k: v['message_count'] for k, v in all_topics.items()}
+    return report
+
+
+def main(argv=None):
+    """Command line: ``python -m swg_actuator.bag.recover BAG``; exit 2 on bad input."""
+    p = argparse.ArgumentParser(prog='python -m swg_actuator.bag.recover',
+                                description='Rebuild a bag whose recorder was killed.')
+    p.add_argument('bag', help='bag directory (metadata.yaml + .mcap) or its .mcap file')
+    args = p.parse_args(argv)
+    try:
+        rep = recover(args.bag)
+    except BagError as exc:
+        print(f'recover: error: {exc}', file=sys.stderr)
+        return 2
+    what = f'rebuilt {", ".join(rep.rebuilt)}' if rep.rebuilt else 'storage was complete'
+    print(f'{rep.bag}: {what}; {rep.message_count} messages; metadata.yaml rewritten')
+    for name, n in sorted(rep.counts.items()):
+        print(f'  {name}: {n}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
