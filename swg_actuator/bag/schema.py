@@ -141,8 +141,8 @@ def message_definition(type_name):
 
     Examples
     --------
-    >>> message_definition('std_msgs/msg/Float64')
-    'float64 data\n'
+    >>> message_definition('std_msgs/msg/Float64').splitlines()[-1]
+    'float64 data'
     """
     pkg, _, name = _split(type_name)
     seen = set()

@@ -145,7 +145,7 @@ class BagWriter:
     >>> import tempfile, os
     >>> d = os.path.join(tempfile.mkdtemp(), 'bag')
     >>> with BagWriter(d) as w:
-    ...     w.add_topic('/x', 'std_msgs/msg/Float64')
+    ...     channel = w.add_topic('/x', 'std_msgs/msg/Float64')
     ...     w.write('/x', bytes([0, 1, 0, 0]) + bytes(4) + bytes(8), 1)
     >>> sorted(os.listdir(d))
     ['bag_0.mcap', 'metadata.yaml']
