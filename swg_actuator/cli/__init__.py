@@ -1,0 +1,1 @@
+"""Command-line tools: demo, analyze_bag, sweep, preset generation."""

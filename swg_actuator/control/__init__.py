@@ -1,0 +1,1 @@
+"""Controller law and setpoint signal generators shared by nodes and batch runs."""

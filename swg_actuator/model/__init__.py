@@ -1,0 +1,1 @@
+"""Gear physics: parameter schema, dynamics kernel, integrator, reference solver."""

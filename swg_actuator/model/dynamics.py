@@ -1,0 +1,415 @@
+"""Gear dynamics kernel: right-hand side, contact regimes and the stepping integrator.
+
+State (output-referred, see :mod:`swg_actuator.model.parameters`)::
+
+    x = [θ_i, ω_i, θ_o, ω_o, z]      rad, rad/s, rad, rad/s, N·m (Dahl hysteresis)
+
+Equations (article, eq. 3, plus Coulomb/Stribeck friction)::
+
+    J_i ω̇_i = T_i − T_g − f_i ω_i − c_i θ_i − F_i(ω_i)
+    J_o ω̇_o = T_g − T_l − f_o ω_o − c_o θ_o − F_o(ω_o)
+    F(ω)    = [T_c + (T_s − T_c)·exp(−(ω/ω_st)²)]·tanh(ω/ω_s)
+
+Mesh torque.  With the relative angle Δ = θ_i − θ_o − e_TE(θ_m) and half
+backlash β, the article's dead zone gives the elastic deflection
+Δe = Δ ∓ β outside the gap (0 inside).  With the spring torque
+T_c = K(Δe) + z and the damper torque T_d = C·dΔ/dt, the contact law of
+Modelica's ``Rotational.Components.ElastoBacklash`` is used::
+
+    Δ >  β:  T_g = max(0, T_c + min(T_c, T_d))
+    Δ < −β:  T_g = min(0, T_c + max(T_c, T_d))
+    |Δ| ≤ β: T_g = 0
+
+Why: the plain law K·Δe + C·dΔe/dt jumps to C·dΔ/dt at the instant of impact
+and turns negative (pulls the teeth together) while they separate fast.
+Limiting T_d by T_c keeps T_g continuous at contact and the max/min keeps it
+from pulling.  T_g is then a continuous, piecewise-smooth function of the
+state; its kinks are the regime changes below.
+
+Regimes.  Each state is classified into (contact side, mode, stiffness
+segment, hysteresis direction).  Within one regime the right-hand side is
+smooth, and the kernel evaluates it with the regime *frozen* (each branch
+extended beyond its boundary), so RK4 keeps its fourth order up to the
+boundary.  After each substep the regime of the new state is compared with
+the old; if it changed, the switching time is located by bisection on the
+step length to ``EVENT_TOL`` seconds and the step is cut there.
+
+Step size.  The substep is chosen from upper bounds of the Jacobian's
+rates: the oscillatory ω (mesh mode √(2K·(1/J_i + 1/J_o)), drag springs,
+stiffness-ripple frequency) and the real λ (damping, friction slopes):
+h_sub ≤ min(SUBSTEP_CFL/ω, STABILITY_CFL/(ω + λ)).  That resolves the stiff
+mesh mode of any parameter set, at the cost of substeps only where the
+physics is fast.
+"""
+
+import math
+
+from numba import njit
+import numpy as np
+
+__all__ = ['N_STATE', 'N_PARAMS', 'advance', 'derive', 'rhs_auto', 'classify', 'mesh_torque',
+           'deflection', 'mechanical_energy', 'substeps_for', 'SUBSTEP_CFL',
+           'STABILITY_CFL', 'EVENT_TOL']
+
+# State layout.
+X_TI, X_WI, X_TO, X_WO, X_Z = 0, 1, 2, 3, 4
+N_STATE = 5
+
+# Packed parameter layout (all output-referred, SI).
+(P_RATIO, P_JI, P_JO, P_FI, P_FO, P_CI, P_CO, P_TCI, P_TCO, P_STATIC,
+ P_VST_I, P_VST_O, P_VS_I, P_VS_O, P_K, P_C, P_BETA, P_PIECEWISE, P_K1, P_K2,
+ P_T1, P_T2, P_TH, P_SIGMA, P_RIPPLE, P_TE, P_TE_PHASE, P_TLIM,
+ # Derived by derive(): reciprocal inertias and the state-independent rate bounds.
+ P_INV_JI, P_INV_JO, P_OMEGA, P_LAMBDA) = range(32)
+N_PARAMS = 32
+
+# Modes of the contact law.
+FREE, DAMPED, LIMITED, SEPARATING = 0, 1, 2, 3
+
+#: Substep bound for the oscillatory (mesh) rate: h_sub·ω ≤ SUBSTEP_CFL; RK4's
+#: phase error per substep is then (0.1)⁵/120 ≈ 1e-7 rad of mesh-mode phase.
+SUBSTEP_CFL = 0.1
+#: Substep bound for all rates together, h_sub·(ω + λ) ≤ STABILITY_CFL: the real
+#: (damping, friction-slope) rates only need stability and decay faithfully
+#: (RK4 is stable to 2.78 on the negative real axis).
+STABILITY_CFL = 0.8
+#: Width of the bracket that locates a regime change, in seconds.
+EVENT_TOL = 1e-9
+#: Located regime changes per call to :func:`advance`; beyond it steps are accepted as is.
+MAX_EVENTS = 10000
+
+# Stats vector written by advance().
+S_SUBSTEPS, S_EVENTS, S_UNLOCATED = 0, 1, 2
+
+
+@njit(cache=True, error_model='numpy')
+def _transmission_error(x, p):
+    """Kinematic transmission error e_TE(θ_m) and its time derivative (output rad)."""
+    e = p[P_TE]
+    if e == 0.0:
+        return 0.0, 0.0
+    arg = 2.0 * p[P_RATIO] * x[X_TI] + p[P_TE_PHASE]
+    return e * math.sin(arg), e * math.cos(arg) * 2.0 * p[P_RATIO] * x[X_WI]
+
+
+@njit(cache=True, error_model='numpy')
+def _segment(de, p):
+    """Stiffness segment of |Δe| for the piecewise law: 0 (K1), 1 (K2), 2 (K3)."""
+    if p[P_PIECEWISE] == 0.0:
+        return 0
+    a = abs(de)
+    phi1 = p[P_T1] / p[P_K1]
+    if a <= phi1:
+        return 0
+    if a <= phi1 + (p[P_T2] - p[P_T1]) / p[P_K2]:
+        return 1
+    return 2
+
+
+@njit(cache=True, error_model='numpy')
+def _elastic(de, seg, x, p):
+    """Spring torque K(Δe) of the frozen segment ``seg``, with stiffness ripple.
+
+    Piecewise (catalog) law with φ1 = T1/K1, φ2 = φ1 + (T2 − T1)/K2::
+
+        |Δe| ≤ φ1:       K1·|Δe|
+        φ1 < |Δe| ≤ φ2:  T1 + K2·(|Δe| − φ1)
+        |Δe| > φ2:       T2 + K3·(|Δe| − φ2)       (K3 = gear.stiffness)
+
+    Ripple: the torque is scaled by 1 + r·cos(2θ_m), two stiffness cycles per
+    wave-generator turn (the wave generator turns with the motor).
+    """
+    if p[P_PIECEWISE] == 0.0:
+        t = p[P_K] * de
+    else:
+        s = 1.0 if de >= 0.0 else -1.0
+        a = abs(de)
+        phi1 = p[P_T1] / p[P_K1]
+        if seg == 0:
+            t = s * p[P_K1] * a
+        elif seg == 1:
+            t = s * (p[P_T1] + p[P_K2] * (a - phi1))
+        else:
+            phi2 = phi1 + (p[P_T2] - p[P_T1]) / p[P_K2]
+            t = s * (p[P_T2] + p[P_K] * (a - phi2))
+    # Early return, not a guarded multiply: LLVM otherwise speculates the
+    # cos() call and computes it on every evaluation (measured: 30 ns of 35).
+    if p[P_RIPPLE] == 0.0:
+        return t
+    return t * (1.0 + p[P_RIPPLE] * math.cos(2.0 * p[P_RATIO] * x[X_TI]))
+
+
+@njit(cache=True, error_model='numpy')
+def _friction(w, tc, static_ratio, v_stribeck, v_stick):
+    """Coulomb/Stribeck friction F(ω) = [T_c + (T_s − T_c)e^{−(ω/ω_st)²}]·tanh(ω/ω_s)."""
+    if tc == 0.0:
+        return 0.0
+    level = tc + (static_ratio - 1.0) * tc * math.exp(-(w / v_stribeck) ** 2)
+    return level * math.tanh(w / v_stick)
+
+
+@njit(cache=True, error_model='numpy')
+def classify(x, p):
+    """Regime of state ``x``: (side, mode, segment, hysteresis direction).
+
+    side is +1/−1 for contact on the driving/reverse flank, 0 in the gap.
+    """
+    te, dte = _transmission_error(x, p)
+    delta = x[X_TI] - x[X_TO] - te
+    beta = p[P_BETA]
+    if delta > beta:
+        side = 1
+    elif delta < -beta:
+        side = -1
+    else:
+        return 0, FREE, 0, 0
+    de = delta - side * beta
+    ddelta = x[X_WI] - x[X_WO] - dte
+    seg = _segment(de, p)
+    tc = _elastic(de, seg, x, p) + x[X_Z]
+    td = p[P_C] * ddelta
+    if side > 0:
+        if tc + td <= 0.0:
+            mode = SEPARATING
+        elif td <= tc:
+            mode = DAMPED
+        else:
+            mode = LIMITED
+    else:
+        if tc + td >= 0.0:
+            mode = SEPARATING
+        elif td >= tc:
+            mode = DAMPED
+        else:
+            mode = LIMITED
+    hdir = 0
+    if p[P_TH] > 0.0:
+        hdir = 1 if ddelta >= 0.0 else -1
+    return side, mode, seg, hdir
+
+
+@njit(cache=True, error_model='numpy')
+def _code(side, mode, seg, hdir):
+    return mode + 4 * (side + 1) + 12 * seg + 36 * (hdir + 1)
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _rhs(x, p, side, mode, seg, hdir, t_in, t_load, dx):
+    """Right-hand side with the regime frozen; writes dx and returns T_g."""
+    tg = 0.0
+    dz = 0.0
+    if side != 0:
+        te, dte = _transmission_error(x, p)
+        delta = x[X_TI] - x[X_TO] - te
+        ddelta = x[X_WI] - x[X_WO] - dte
+        de = delta - side * p[P_BETA]
+        tc = _elastic(de, seg, x, p) + x[X_Z]
+        if mode == DAMPED:
+            tg = tc + p[P_C] * ddelta
+        elif mode == LIMITED:
+            tg = 2.0 * tc
+        if p[P_TH] > 0.0:
+            # Dahl: dz/dt = σ·dΔ/dt·(1 − sgn(dΔ/dt)·z/T_h), z bounded by ±T_h.
+            dz = p[P_SIGMA] * ddelta * (1.0 - hdir * x[X_Z] / p[P_TH])
+    wi = x[X_WI]
+    wo = x[X_WO]
+    fi = (p[P_FI] * wi + p[P_CI] * x[X_TI]
+          + _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I]))
+    fo = (p[P_FO] * wo + p[P_CO] * x[X_TO]
+          + _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O]))
+    dx[X_TI] = wi
+    dx[X_WI] = (t_in - tg - fi) * p[P_INV_JI]
+    dx[X_TO] = wo
+    dx[X_WO] = (tg - t_load - fo) * p[P_INV_JO]
+    dx[X_Z] = dz
+    return tg
+
+
+@njit(cache=True, error_model='numpy')
+def rhs_auto(x, p, t_in, t_load):
+    """Right-hand side with the regime of ``x`` itself (for reference solvers)."""
+    side, mode, seg, hdir = classify(x, p)
+    dx = np.empty(N_STATE)
+    _rhs(x, p, side, mode, seg, hdir, t_in, t_load, dx)
+    return dx
+
+
+@njit(cache=True, error_model='numpy')
+def mesh_torque(x, p):
+    """Transmitted gear torque T_g (N·m at the output) of state ``x``."""
+    side, mode, seg, hdir = classify(x, p)
+    dx = np.empty(N_STATE)
+    return _rhs(x, p, side, mode, seg, hdir, 0.0, 0.0, dx)
+
+
+@njit(cache=True, error_model='numpy')
+def deflection(x, p):
+    """(Δ, Δe, side): relative angle, elastic deflection (rad) and contact side."""
+    te, _ = _transmission_error(x, p)
+    delta = x[X_TI] - x[X_TO] - te
+    beta = p[P_BETA]
+    if delta > beta:
+        return delta, delta - beta, 1
+    if delta < -beta:
+        return delta, delta + beta, -1
+    return delta, 0.0, 0
+
+
+@njit(cache=True, error_model='numpy')
+def mechanical_energy(x, p):
+    """Kinetic + elastic energy (J): ½J_iω_i² + ½J_oω_o² + U(Δe) + ½c_iθ_i² + ½c_oθ_o².
+
+    U is the integral of the (ripple-free) elastic law; z is ignored.
+    """
+    _, de, side = deflection(x, p)
+    u = 0.0
+    if side != 0:
+        if p[P_PIECEWISE] == 0.0:
+            u = 0.5 * p[P_K] * de * de
+        else:
+            a = abs(de)
+            phi1 = p[P_T1] / p[P_K1]
+            phi2 = phi1 + (p[P_T2] - p[P_T1]) / p[P_K2]
+            if a <= phi1:
+                u = 0.5 * p[P_K1] * a * a
+            elif a <= phi2:
+                u = 0.5 * p[P_T1] * phi1 + p[P_T1] * (a - phi1) + 0.5 * p[P_K2] * (a - phi1) ** 2
+            else:
+                u = (0.5 * p[P_T1] * phi1 + 0.5 * (p[P_T1] + p[P_T2]) * (phi2 - phi1)
+                     + p[P_T2] * (a - phi2) + 0.5 * p[P_K] * (a - phi2) ** 2)
+    return (0.5 * p[P_JI] * x[X_WI] ** 2 + 0.5 * p[P_JO] * x[X_WO] ** 2 + u
+            + 0.5 * p[P_CI] * x[X_TI] ** 2 + 0.5 * p[P_CO] * x[X_TO] ** 2)
+
+
+def derive(p):
+    """Fill the derived entries of a packed vector (reciprocals, rate bounds); returns p.
+
+    Rate bounds (1/s): the oscillatory ω from the stiffest spring (×2 for the
+    LIMITED mode, which doubles it; transmission error steepens the relative
+    angle by up to 1 + 2|i|e_TE) and drag springs; the real λ from damping and
+    the friction slopes at zero speed (T_s/ω_s).
+    """
+    kmax = p[P_K]
+    if p[P_PIECEWISE] != 0.0:
+        kmax = max(kmax, p[P_K1], p[P_K2])
+    kmax *= 2.0 * (1.0 + p[P_RIPPLE])
+    kmax *= (1.0 + 2.0 * abs(p[P_RATIO]) * p[P_TE]) ** 2
+    if p[P_TH] > 0.0:
+        kmax += p[P_SIGMA]
+    p[P_INV_JI] = 1.0 / p[P_JI]
+    p[P_INV_JO] = 1.0 / p[P_JO]
+    inv_j = p[P_INV_JI] + p[P_INV_JO]
+    omega = math.sqrt(kmax * inv_j)
+    omega += math.sqrt(p[P_CI] / p[P_JI]) + math.sqrt(p[P_CO] / p[P_JO])
+    lam = p[P_C] * inv_j
+    lam += (p[P_FI] + p[P_TCI] * p[P_STATIC] / p[P_VS_I]) / p[P_JI]
+    lam += (p[P_FO] + p[P_TCO] * p[P_STATIC] / p[P_VS_O]) / p[P_JO]
+    p[P_OMEGA] = omega
+    p[P_LAMBDA] = lam
+    return p
+
+
+@njit(cache=True, error_model='numpy')
+def substeps_for(x, p, h):
+    """Number of RK4 substeps :func:`advance` uses for a period ``h`` from state ``x``."""
+    omega = p[P_OMEGA]
+    if p[P_RIPPLE] != 0.0 or p[P_TE] != 0.0:
+        omega += 2.0 * abs(p[P_RATIO] * x[X_WI])   # wave-generator excitation frequency
+    n = h * max(omega / SUBSTEP_CFL, (omega + p[P_LAMBDA]) / STABILITY_CFL)
+    return max(1, int(math.ceil(n)))
+
+
+@njit(cache=True, error_model='numpy')
+def _rk4(x, p, side, mode, seg, hdir, t_in, t_load, h, out, k1, k2, k3, k4, tmp):
+    _rhs(x, p, side, mode, seg, hdir, t_in, t_load, k1)
+    for j in range(N_STATE):
+        tmp[j] = x[j] + 0.5 * h * k1[j]
+    _rhs(tmp, p, side, mode, seg, hdir, t_in, t_load, k2)
+    for j in range(N_STATE):
+        tmp[j] = x[j] + 0.5 * h * k2[j]
+    _rhs(tmp, p, side, mode, seg, hdir, t_in, t_load, k3)
+    for j in range(N_STATE):
+        tmp[j] = x[j] + h * k3[j]
+    _rhs(tmp, p, side, mode, seg, hdir, t_in, t_load, k4)
+    for j in range(N_STATE):
+        out[j] = x[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(cache=True, error_model='numpy')
+def advance(x, p, motor_torque, load_torque, h, stats):
+    """Advance state ``x`` in place by ``h`` seconds with held inputs.
+
+    Parameters
+    ----------
+    x : ndarray, shape (5,)
+        State [θ_i, ω_i, θ_o, ω_o, z], updated in place.
+    p : ndarray, shape (N_PARAMS,)
+        Packed parameters (:func:`swg_actuator.model.parameters.to_vector`).
+    motor_torque : float
+        Commanded motor torque T_m (N·m at the motor shaft); saturated at
+        ±``motor.torque_limit`` and reflected as T_i = T_m·i.
+    load_torque : float
+        External load torque T_l on the output (N·m), opposing positive motion.
+    h : float
+        Period (s).
+    stats : ndarray, shape (3,)
+        Accumulates [substeps, located regime changes, unlocated changes].
+
+    Returns
+    -------
+    float
+        The applied (saturated) motor torque T_m.
+    """
+    tlim = p[P_TLIM]
+    tm = min(max(motor_torque, -tlim), tlim)
+    t_in = tm * p[P_RATIO]
+    n = substeps_for(x, p, h)
+    hs = h / n
+    # One allocation for all stage buffers (allocations dominate at this size).
+    work = np.empty((6, N_STATE))
+    k1 = work[0]
+    k2 = work[1]
+    k3 = work[2]
+    k4 = work[3]
+    tmp = work[4]
+    xn = work[5]
+    side, mode, seg, hdir = classify(x, p)
+    code = _code(side, mode, seg, hdir)
+    remaining = h
+    events = 0
+    while remaining > 1e-12 * h:
+        step = min(hs, remaining)
+        if remaining - step < 1e-9 * hs:
+            step = remaining
+        _rk4(x, p, side, mode, seg, hdir, t_in, load_torque, step, xn,
+             k1, k2, k3, k4, tmp)
+        s2, m2, g2, d2 = classify(xn, p)
+        if _code(s2, m2, g2, d2) != code:
+            if events < MAX_EVENTS:
+                lo = 0.0
+                hi = step
+                while hi - lo > EVENT_TOL:
+                    mid = 0.5 * (lo + hi)
+                    _rk4(x, p, side, mode, seg, hdir, t_in, load_torque, mid, xn,
+                         k1, k2, k3, k4, tmp)
+                    sm, mm, gm, dm = classify(xn, p)
+                    if _code(sm, mm, gm, dm) == code:
+                        lo = mid
+                    else:
+                        hi = mid
+                _rk4(x, p, side, mode, seg, hdir, t_in, load_torque, hi, xn,
+                     k1, k2, k3, k4, tmp)
+                step = hi
+                events += 1
+            else:
+                stats[S_UNLOCATED] += 1
+        for j in range(N_STATE):
+            x[j] = xn[j]
+        remaining -= step
+        stats[S_SUBSTEPS] += 1
+        side, mode, seg, hdir = classify(x, p)
+        if side == 0:
+            x[X_Z] = 0.0          # hysteresis memory is lost when the teeth separate
+        code = _code(side, mode, seg, hdir)
+    stats[S_EVENTS] += events
+    return tm

@@ -1,0 +1,177 @@
+"""Stepping API of the gear model for real-time use (sim_node) and scripts.
+
+:class:`GearSimulator` holds the state, the validated parameter set and its
+packed solver vector.  :meth:`GearSimulator.step` advances one control period
+with held motor and load torques; :meth:`GearSimulator.set_parameters`
+changes parameters between steps without injecting energy.
+
+Live parameter changes.  A change of inertia or stiffness at a fixed state
+would change the stored energy in a step (½Jω², ½KΔe²).  The state is
+re-mapped so that each stored energy is kept:
+
+* kinetic: ω_new = ω_old·√(J_old/J_new), per inertia (also for a ratio change,
+  since J_i = J_m·i²);
+* elastic: the deflection Δe is re-solved from U_new(Δe_new) = U_old(Δe_old)
+  on the same flank, and θ_i shifted accordingly (a sub-arcminute move);
+* backlash: in contact, the elastic deflection is kept (θ_i moves with the
+  flank); in the gap, the relative angle is clamped into the new gap.
+
+Damping, friction, temperature and lubricant only dissipate and are applied
+as they are.
+"""
+
+import math
+from typing import Any, Dict, Mapping, Optional
+
+import numpy as np
+
+from swg_actuator.model import dynamics as dyn
+from swg_actuator.model.parameters import to_vector, validate
+
+__all__ = ['GearSimulator']
+
+
+class GearSimulator:
+    """The gear actuator model, advanced one control period at a time.
+
+    Parameters
+    ----------
+    values : mapping, optional
+        Parameter values (partial sets are completed with schema defaults).
+    state : array_like, shape (5,), optional
+        Initial output-referred state [θ_i, ω_i, θ_o, ω_o, z]; zero by default.
+
+    Examples
+    --------
+    >>> sim = GearSimulator({'gear.backlash': 0.0})
+    >>> for _ in range(100):
+    ...     _ = sim.step(motor_torque=0.5, load_torque=0.0, dt=1e-3)
+    >>> round(sim.time, 6), sim.output_velocity > 0
+    (0.1, True)
+    """
+
+    def __init__(self, values: Optional[Mapping[str, Any]] = None, state=None):
+        self.values: Dict[str, Any] = validate(values or {})
+        self.p = to_vector(self.values)
+        self.initial_state = (np.zeros(dyn.N_STATE) if state is None
+                              else np.array(state, dtype=float))
+        self.x = self.initial_state.copy()
+        self.stats = np.zeros(3)
+        self.time = 0.0
+        self.applied_motor_torque = 0.0
+
+    def step(self, motor_torque: float, load_torque: float, dt: float) -> np.ndarray:
+        """Advance by ``dt`` s with motor torque T_m (N·m, motor shaft) and load T_l (N·m).
+
+        Returns the new state (a view; copy it to keep it).
+        """
+        self.applied_motor_torque = dyn.advance(self.x, self.p, float(motor_torque),
+                                                float(load_torque), float(dt), self.stats)
+        self.time += dt
+        return self.x
+
+    def reset(self, state=None) -> None:
+        """Return to the initial state (or ``state``) at time zero."""
+        self.x = (self.initial_state.copy() if state is None
+                  else np.array(state, dtype=float))
+        self.time = 0.0
+        self.applied_motor_torque = 0.0
+
+    def set_parameters(self, changes: Mapping[str, Any]) -> Dict[str, Any]:
+        """Validate and apply ``changes``; re-map the state to keep stored energy.
+
+        Raises
+        ------
+        swg_actuator.schema.ParameterError
+            If any value is refused; nothing is changed then.
+        """
+        new_values = validate(changes, base=self.values)
+        new_p = to_vector(new_values)
+        self.x = _remap_state(self.x, self.p, new_p)
+        self.values = new_values
+        self.p = new_p
+        return new_values
+
+    # Outputs (REP-103 units).
+    @property
+    def ratio(self) -> float:
+        """Signed gear ratio i."""
+        return self.p[dyn.P_RATIO]
+
+    @property
+    def motor_angle(self) -> float:
+        """Motor shaft angle θ_m = i·θ_i (rad)."""
+        return self.ratio * self.x[dyn.X_TI]
+
+    @property
+    def motor_velocity(self) -> float:
+        """Motor shaft velocity ω_m (rad/s)."""
+        return self.ratio * self.x[dyn.X_WI]
+
+    @property
+    def output_angle(self) -> float:
+        """Output angle θ_o (rad)."""
+        return self.x[dyn.X_TO]
+
+    @property
+    def output_velocity(self) -> float:
+        """Output velocity ω_o (rad/s)."""
+        return self.x[dyn.X_WO]
+
+    @property
+    def gear_torque(self) -> float:
+        """Transmitted gear torque T_g (N·m at the output)."""
+        return dyn.mesh_torque(self.x, self.p)
+
+    def deflection(self):
+        """(Δ, Δe, side): relative angle θ_i − θ_o − e_TE, elastic deflection, flank."""
+        return dyn.deflection(self.x, self.p)
+
+    def energy(self) -> float:
+        """Stored mechanical energy (J)."""
+        return dyn.mechanical_energy(self.x, self.p)
+
+
+def _elastic_energy(de: float, p: np.ndarray) -> float:
+    x = np.zeros(dyn.N_STATE)
+    x[dyn.X_TI] = p[dyn.P_BETA] + abs(de)
+    # Ripple and transmission error are angle-dependent; evaluate at θ_i's
+    # flank position with both off so only the elastic law counts.
+    q = p.copy()
+    q[dyn.P_TE] = 0.0
+    return dyn.mechanical_energy(x, q)
+
+
+def _remap_state(x: np.ndarray, old_p: np.ndarray, new_p: np.ndarray) -> np.ndarray:
+    y = x.copy()
+    for w, j in ((dyn.X_WI, dyn.P_JI), (dyn.X_WO, dyn.P_JO)):
+        y[w] = x[w] * math.sqrt(old_p[j] / new_p[j])
+    delta, de, side = dyn.deflection(x, old_p)
+    te = delta - (x[dyn.X_TI] - x[dyn.X_TO])    # −e_TE at the current angle
+    beta = new_p[dyn.P_BETA]
+    if side == 0:
+        new_delta = min(max(delta, -beta), beta)
+    else:
+        target = _elastic_energy(de, old_p)
+        new_de = _solve_deflection(target, abs(de), new_p)
+        new_delta = side * (beta + new_de)
+    y[dyn.X_TI] = x[dyn.X_TO] + new_delta - te
+    return y
+
+
+def _solve_deflection(target: float, guess: float, p: np.ndarray) -> float:
+    """|Δe| ≥ 0 with elastic energy ``target`` under parameters ``p`` (bisection)."""
+    if target <= 0.0:
+        return 0.0
+    lo, hi = 0.0, max(guess, 1e-12)
+    while _elastic_energy(hi, p) < target:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if _elastic_energy(mid, p) < target:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= 1e-15 * max(hi, 1e-300):
+            break
+    return 0.5 * (lo + hi)

@@ -1,0 +1,1 @@
+"""rclpy nodes: thin wiring of the core to parameters and topics."""

@@ -1,0 +1,203 @@
+"""Parameter schema: one declaration per parameter, used everywhere.
+
+A :class:`ParamSpec` carries a parameter's name, default, unit, range,
+description and the article's symbol.  From it come the ROS parameter
+descriptors (``nodes``), the YAML presets under ``config/``, validation in
+the batch tools and the README parameter table, so a parameter is described
+in exactly one place.
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
+
+__all__ = ['ParamSpec', 'Schema', 'ParameterError']
+
+
+class ParameterError(ValueError):
+    """A parameter value was refused; the message names parameter, value and range."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Declaration of one parameter.
+
+    Parameters
+    ----------
+    name : str
+        Dotted snake_case name, e.g. ``gear.stiffness`` (the ROS parameter name).
+    default : float, int, bool, str or tuple of str
+        Default value; its Python type fixes the parameter type.
+    unit : str
+        SI unit (REP-103: radians, seconds, newton-metres), ``'1'`` if
+        dimensionless, ``''`` for non-numeric parameters.
+    description : str
+        One sentence for humans: what the parameter means physically.
+    symbol : str, optional
+        The article's symbol (``K``, ``2β``, ...), if it has one.
+    minimum, maximum : float, optional
+        Allowed closed range (bounds included unless ``exclusive_min``).
+    exclusive_min : bool
+        If true the value must be strictly greater than ``minimum``.
+    choices : tuple of str
+        Allowed values of a string parameter.
+    read_only : bool
+        Fixed at start-up (cannot be changed live).
+    """
+
+    name: str
+    default: Any
+    unit: str
+    description: str
+    symbol: str = ''
+    minimum: Optional[float] = None
+    maximum: Optional[float] = None
+    exclusive_min: bool = False
+    choices: Tuple[str, ...] = ()
+    read_only: bool = False
+    nonzero_magnitude_min: Optional[float] = None
+
+    @property
+    def kind(self) -> str:
+        """Parameter type: ``'bool'``, ``'integer'``, ``'double'``, ``'string'``."""
+        if isinstance(self.default, bool):
+            return 'bool'
+        if isinstance(self.default, int):
+            return 'integer'
+        if isinstance(self.default, float):
+            return 'double'
+        if isinstance(self.default, str):
+            return 'string'
+        raise TypeError(f'unsupported default type for {self.name}')
+
+    def range_text(self) -> str:
+        """Human-readable allowed range, as used in error messages and tables."""
+        if self.choices:
+            return 'one of ' + ', '.join(repr(c) for c in self.choices)
+        if self.kind == 'bool':
+            return 'true or false'
+        if self.kind == 'string':
+            return 'any string'
+        lo = '-inf' if self.minimum is None else _fmt(self.minimum)
+        hi = 'inf' if self.maximum is None else _fmt(self.maximum)
+        left = '(' if self.exclusive_min or self.minimum is None else '['
+        text = f'{left}{lo}, {hi}]'
+        if self.nonzero_magnitude_min is not None:
+            text += f' with |value| >= {_fmt(self.nonzero_magnitude_min)}'
+        return text
+
+    def validate(self, value: Any) -> Any:
+        """Return ``value`` converted to this parameter's type, or raise.
+
+        Raises
+        ------
+        ParameterError
+            If the type is wrong, the value is not finite or lies outside
+            the range; the message names the parameter, the value, the unit
+            and the allowed range.
+        """
+        kind = self.kind
+        unit = f' {self.unit}' if self.unit not in ('', '1') else ''
+        if kind == 'bool':
+            if not isinstance(value, bool):
+                raise self._error(value, 'must be a bool')
+            return value
+        if kind == 'string':
+            if not isinstance(value, str):
+                raise self._error(value, 'must be a string')
+            if self.choices and value not in self.choices:
+                raise self._error(value, f'must be {self.range_text()}')
+            return value
+        # Numeric: bool is an int subclass in Python and must not sneak in.
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise self._error(value, f'must be a number ({kind})')
+        if kind == 'integer':
+            if isinstance(value, float) and not value.is_integer():
+                raise self._error(value, 'must be an integer')
+            value = int(value)
+        else:
+            value = float(value)
+        if not math.isfinite(value):
+            raise self._error(value, f'must be finite, allowed {self.range_text()}{unit}')
+        too_low = self.minimum is not None and (
+            value <= self.minimum if self.exclusive_min else value < self.minimum)
+        too_high = self.maximum is not None and value > self.maximum
+        too_small = (self.nonzero_magnitude_min is not None
+                     and abs(value) < self.nonzero_magnitude_min)
+        if too_low or too_high or too_small:
+            raise self._error(value, f'is out of range, allowed {self.range_text()}{unit}')
+        return value
+
+    def _error(self, value: Any, why: str) -> ParameterError:
+        return ParameterError(f'{self.name} = {value!r} refused: {why}')
+
+    def ros_description(self) -> str:
+        """Description string for the ROS ParameterDescriptor (with unit and symbol)."""
+        sym = f' [{self.symbol}]' if self.symbol else ''
+        unit = f' Unit: {self.unit}.' if self.unit not in ('',) else ''
+        return f'{self.description}{sym}{unit} Allowed: {self.range_text()}.'
+
+
+def _fmt(x: float) -> str:
+    return f'{x:g}'
+
+
+@dataclass
+class Schema:
+    """An ordered collection of :class:`ParamSpec` with validation helpers."""
+
+    title: str
+    specs: Tuple[ParamSpec, ...]
+    _by_name: Dict[str, ParamSpec] = field(init=False, repr=False)
+
+    def __post_init__(self):
+        self._by_name = {s.name: s for s in self.specs}
+        if len(self._by_name) != len(self.specs):
+            raise ValueError(f'duplicate parameter names in schema {self.title}')
+
+    def __iter__(self):
+        return iter(self.specs)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._by_name
+
+    def __getitem__(self, name: str) -> ParamSpec:
+        return self._by_name[name]
+
+    def names(self) -> Tuple[str, ...]:
+        """Parameter names in declaration order."""
+        return tuple(s.name for s in self.specs)
+
+    def defaults(self) -> Dict[str, Any]:
+        """A fresh dict of every parameter at its default."""
+        return {s.name: s.default for s in self.specs}
+
+    def validate(self, values: Mapping[str, Any], base: Optional[Mapping[str, Any]] = None
+                 ) -> Dict[str, Any]:
+        """Validate ``values`` (a partial or full set) on top of ``base``.
+
+        Unknown names are refused.  Returns the complete, converted set.
+
+        Raises
+        ------
+        ParameterError
+            For the first refused entry.
+        """
+        out = dict(self.defaults() if base is None else base)
+        for name, value in values.items():
+            if name not in self._by_name:
+                raise ParameterError(f'{name} refused: unknown parameter of {self.title}')
+            out[name] = self._by_name[name].validate(value)
+        return out
+
+    def markdown_table(self, names: Optional[Iterable[str]] = None) -> str:
+        """The README table: name, symbol, unit, default, range, description."""
+        rows = ['| name | symbol | unit | default | allowed | description |',
+                '|---|---|---|---|---|---|']
+        for s in self.specs:
+            if names is not None and s.name not in names:
+                continue
+            default = f'{s.default:g}' if s.kind == 'double' else str(s.default)
+            rows.append(f'| `{s.name}` | {s.symbol} | {s.unit} | {default} | '
+                        f'{s.range_text()} | {s.description} |')
+        return '\n'.join(rows)
