@@ -15,7 +15,7 @@ comes from shearing the lubricant, proportional to its viscosity::
 
 ``m`` multiplies the nominal damping values, which hold at ``T_ref``; ``w`` is
 the lubricant share of the damping at ``T_ref`` (schema parameter
-``lubricant.damping_share``).
+``damping.lubricant_share``).
 
 Calibration against the article (Table 3).  The article gives only the base-oil
 viscosities at −40 °C (Grease A ≈ 1100 mPa·s, Grease B ≈ 300 mPa·s) and the

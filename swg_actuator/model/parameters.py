@@ -128,11 +128,11 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
     ParamSpec('lubricant', 'grease_a', '',
               'Grease in the gear (sets how damping varies with temperature); none keeps the '
               'damping at its nominal value', choices=('none',) + tuple(GREASES)),
-    ParamSpec('lubricant.damping_share', _DAMPING_SHARE, '1',
+    ParamSpec('damping.lubricant_share', _DAMPING_SHARE, '1',
               'Share of the nominal damping that comes from shearing the lubricant '
               '(calibrated on the article\'s Grease A at −40 °C)', symbol='w',
               minimum=0.0, maximum=1.0),
-    ParamSpec('lubricant.reference_temperature', 20.0, '°C',
+    ParamSpec('damping.reference_temperature', 20.0, '°C',
               'Temperature at which the nominal damping values hold',
               symbol='T_ref', minimum=-60.0, maximum=150.0),
 ))
@@ -185,8 +185,8 @@ def output_referred(values: Mapping[str, Any]) -> Dict[str, float]:
     """Output-referred solver quantities (J_i, f_i, T_i scale, damping multiplier, ...)."""
     i = values['gear.ratio']
     m = damping_multiplier(values['lubricant'], values['temperature'],
-                           values['lubricant.damping_share'],
-                           values['lubricant.reference_temperature'])
+                           values['damping.lubricant_share'],
+                           values['damping.reference_temperature'])
     return {
         'ratio': i,
         'damping_multiplier': m,
