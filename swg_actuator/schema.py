@@ -59,7 +59,7 @@ class ParamSpec:
 
     @property
     def kind(self) -> str:
-        """Parameter type: ``'bool'``, ``'integer'``, ``'double'``, ``'string'``."""
+        """Return the parameter type: ``'bool'``, ``'integer'``, ``'double'``, ``'string'``."""
         if isinstance(self.default, bool):
             return 'bool'
         if isinstance(self.default, int):
@@ -71,7 +71,7 @@ class ParamSpec:
         raise TypeError(f'unsupported default type for {self.name}')
 
     def range_text(self) -> str:
-        """Human-readable allowed range, as used in error messages and tables."""
+        """Return the human-readable allowed range, as used in error messages and tables."""
         if self.choices:
             return 'one of ' + ', '.join(repr(c) for c in self.choices)
         if self.kind == 'bool':
@@ -132,7 +132,7 @@ class ParamSpec:
         return ParameterError(f'{self.name} = {value!r} refused: {why}')
 
     def ros_description(self) -> str:
-        """Description string for the ROS ParameterDescriptor (with unit and symbol)."""
+        """Return the description string for the ROS ParameterDescriptor (with unit and symbol)."""
         sym = f' [{self.symbol}]' if self.symbol else ''
         unit = f' Unit: {self.unit}.' if self.unit not in ('',) else ''
         return f'{self.description}{sym}{unit} Allowed: {self.range_text()}.'
@@ -165,11 +165,11 @@ class Schema:
         return self._by_name[name]
 
     def names(self) -> Tuple[str, ...]:
-        """Parameter names in declaration order."""
+        """Return the parameter names in declaration order."""
         return tuple(s.name for s in self.specs)
 
     def defaults(self) -> Dict[str, Any]:
-        """A fresh dict of every parameter at its default."""
+        """Return a fresh dict of every parameter at its default."""
         return {s.name: s.default for s in self.specs}
 
     def validate(self, values: Mapping[str, Any], base: Optional[Mapping[str, Any]] = None
@@ -191,13 +191,13 @@ class Schema:
         return out
 
     def markdown_table(self, names: Optional[Iterable[str]] = None) -> str:
-        """The README table: name, symbol, unit, default, range, description."""
+        """Return the README table: name, symbol, unit, default, range, description."""
         rows = ['| name | symbol | unit | default | allowed | description |',
                 '|---|---|---|---|---|---|']
         for s in self.specs:
             if names is not None and s.name not in names:
                 continue
             default = f'{s.default:g}' if s.kind == 'double' else str(s.default)
-            rows.append(f'| `{s.name}` | {s.symbol} | {s.unit} | {default} | '
-                        f'{s.range_text()} | {s.description} |')
+            cells = [f'`{s.name}`', s.symbol, s.unit, default, s.range_text(), s.description]
+            rows.append('| ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
         return '\n'.join(rows)

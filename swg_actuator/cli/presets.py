@@ -39,7 +39,7 @@ def _nest(flat: Dict[str, Any]) -> Dict[str, Any]:
 
 
 def preset_yaml(name: str) -> str:
-    """The params file of gear preset ``name`` for ``sim_node`` (every parameter listed)."""
+    """Return the params file of gear preset ``name`` for ``sim_node`` (every parameter listed)."""
     values = preset(name)
     doc = {'sim_node': {'ros__parameters': _nest(values)}}
     body = yaml.safe_dump(doc, sort_keys=False, allow_unicode=True, width=100)
@@ -58,10 +58,8 @@ def readme_tables() -> Dict[str, str]:
 def _replace_tables(text: str) -> str:
     for key, table in readme_tables().items():
         pattern = re.compile(
-            rf'(<!-- params:{key} -->\n).*?(\n<!-- /params:{key} -->)', re.DOTALL)
-        if not pattern.search(text):
-            continue
-        text = pattern.sub(lambda m: m.group(1) + table + m.group(2), text)
+            rf'(<!-- params:{key} -->).*?(<!-- /params:{key} -->)', re.DOTALL)
+        text = pattern.sub(lambda m: f'{m.group(1)}\n{table}\n{m.group(2)}', text)
     return text
 
 

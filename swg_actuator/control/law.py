@@ -31,7 +31,7 @@ N_CTRL_STATE = 4
 
 
 def new_controller_state() -> np.ndarray:
-    """A fresh (zeroed) controller memory vector."""
+    """Return a fresh (zeroed) controller memory vector."""
     return np.zeros(N_CTRL_STATE)
 
 

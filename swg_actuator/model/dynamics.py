@@ -236,7 +236,7 @@ def rhs_auto(x, p, t_in, t_load):
 
 @njit(cache=True, error_model='numpy')
 def mesh_torque(x, p):
-    """Transmitted gear torque T_g (N·m at the output) of state ``x``."""
+    """Return the transmitted gear torque T_g (N·m at the output) of state ``x``."""
     side, mode, seg, hdir = classify(x, p)
     dx = np.empty(N_STATE)
     return _rhs(x, p, side, mode, seg, hdir, 0.0, 0.0, dx)
@@ -244,7 +244,7 @@ def mesh_torque(x, p):
 
 @njit(cache=True, error_model='numpy')
 def deflection(x, p):
-    """(Δ, Δe, side): relative angle, elastic deflection (rad) and contact side."""
+    """Return the relative angle Δ, elastic deflection Δe (rad) and contact side."""
     te, _ = _transmission_error(x, p)
     delta = x[X_TI] - x[X_TO] - te
     beta = p[P_BETA]
@@ -257,7 +257,7 @@ def deflection(x, p):
 
 @njit(cache=True, error_model='numpy')
 def mechanical_energy(x, p):
-    """Kinetic + elastic energy (J): ½J_iω_i² + ½J_oω_o² + U(Δe) + ½c_iθ_i² + ½c_oθ_o².
+    """Return kinetic + elastic energy (J): ½J_iω_i² + ½J_oω_o² + U(Δe) + ½c_iθ_i² + ½c_oθ_o².
 
     U is the integral of the (ripple-free) elastic law; z is ignored.
     """
@@ -311,7 +311,7 @@ def derive(p):
 
 @njit(cache=True, error_model='numpy')
 def substeps_for(x, p, h):
-    """Number of RK4 substeps :func:`advance` uses for a period ``h`` from state ``x``."""
+    """Return the number of RK4 substeps :func:`advance` takes for a period ``h``."""
     omega = p[P_OMEGA]
     if p[P_RIPPLE] != 0.0 or p[P_TE] != 0.0:
         omega += 2.0 * abs(p[P_RATIO] * x[X_WI])   # wave-generator excitation frequency

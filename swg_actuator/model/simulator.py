@@ -124,11 +124,11 @@ class GearSimulator:
         return dyn.mesh_torque(self.x, self.p)
 
     def deflection(self):
-        """(Δ, Δe, side): relative angle θ_i − θ_o − e_TE, elastic deflection, flank."""
+        """Return the relative angle Δ = θ_i − θ_o − e_TE, elastic deflection Δe, flank."""
         return dyn.deflection(self.x, self.p)
 
     def energy(self) -> float:
-        """Stored mechanical energy (J)."""
+        """Return the stored mechanical energy in joules."""
         return dyn.mechanical_energy(self.x, self.p)
 
 
