@@ -66,9 +66,13 @@ N_PARAMS = 32
 # Modes of the contact law.
 FREE, DAMPED, LIMITED, SEPARATING = 0, 1, 2, 3
 
-#: Substep bound for the oscillatory (mesh) rate: h_sub·ω ≤ SUBSTEP_CFL; RK4's
-#: phase error per substep is then (0.1)⁵/120 ≈ 1e-7 rad of mesh-mode phase.
-SUBSTEP_CFL = 0.1
+#: Substep bound for the oscillatory (mesh) rate: h_sub·ω ≤ SUBSTEP_CFL.  RK4
+#: damps an undamped oscillation by |R(iy)|² ≈ 1 − y⁶/72 in energy per
+#: substep (y = h_sub·ω); ω bounds the LIMITED mode, so in the DAMPED mode
+#: y ≤ 0.06/√2.  Measured on the nominal gear's free mesh vibration: 3.3e-6
+#: relative energy loss over 10 s (0.1 gave 4.3e-5); phase error per substep
+#: y⁵/120 ≈ 1e-9 rad.
+SUBSTEP_CFL = 0.06
 #: Substep bound for all rates together, h_sub·(ω + λ) ≤ STABILITY_CFL: the real
 #: (damping, friction-slope) rates only need stability and decay faithfully
 #: (RK4 is stable to 2.78 on the negative real axis).
@@ -83,13 +87,13 @@ S_SUBSTEPS, S_EVENTS, S_UNLOCATED = 0, 1, 2
 
 
 @njit(cache=True, error_model='numpy')
-def _transmission_error(x, p):
+def _transmission_error(ti, wi, p):
     """Kinematic transmission error e_TE(θ_m) and its time derivative (output rad)."""
     e = p[P_TE]
     if e == 0.0:
         return 0.0, 0.0
-    arg = 2.0 * p[P_RATIO] * x[X_TI] + p[P_TE_PHASE]
-    return e * math.sin(arg), e * math.cos(arg) * 2.0 * p[P_RATIO] * x[X_WI]
+    arg = 2.0 * p[P_RATIO] * ti + p[P_TE_PHASE]
+    return e * math.sin(arg), e * math.cos(arg) * 2.0 * p[P_RATIO] * wi
 
 
 @njit(cache=True, error_model='numpy')
@@ -107,7 +111,7 @@ def _segment(de, p):
 
 
 @njit(cache=True, error_model='numpy')
-def _elastic(de, seg, x, p):
+def _elastic(de, seg, ti, p):
     """Spring torque K(Δe) of the frozen segment ``seg``, with stiffness ripple.
 
     Piecewise (catalog) law with φ1 = T1/K1, φ2 = φ1 + (T2 − T1)/K2::
@@ -136,7 +140,7 @@ def _elastic(de, seg, x, p):
     # cos() call and computes it on every evaluation (measured: 30 ns of 35).
     if p[P_RIPPLE] == 0.0:
         return t
-    return t * (1.0 + p[P_RIPPLE] * math.cos(2.0 * p[P_RATIO] * x[X_TI]))
+    return t * (1.0 + p[P_RIPPLE] * math.cos(2.0 * p[P_RATIO] * ti))
 
 
 @njit(cache=True, error_model='numpy')
@@ -149,13 +153,10 @@ def _friction(w, tc, static_ratio, v_stribeck, v_stick):
 
 
 @njit(cache=True, error_model='numpy')
-def classify(x, p):
-    """Regime of state ``x``: (side, mode, segment, hysteresis direction).
-
-    side is +1/−1 for contact on the driving/reverse flank, 0 in the gap.
-    """
-    te, dte = _transmission_error(x, p)
-    delta = x[X_TI] - x[X_TO] - te
+def _classify(ti, wi, to, wo, z, p):
+    """Regime code and its parts of the scalar state (see :func:`classify`)."""
+    te, dte = _transmission_error(ti, wi, p)
+    delta = ti - to - te
     beta = p[P_BETA]
     if delta > beta:
         side = 1
@@ -164,9 +165,9 @@ def classify(x, p):
     else:
         return 0, FREE, 0, 0
     de = delta - side * beta
-    ddelta = x[X_WI] - x[X_WO] - dte
+    ddelta = wi - wo - dte
     seg = _segment(de, p)
-    tc = _elastic(de, seg, x, p) + x[X_Z]
+    tc = _elastic(de, seg, ti, p) + z
     td = p[P_C] * ddelta
     if side > 0:
         if tc + td <= 0.0:
@@ -189,63 +190,91 @@ def classify(x, p):
 
 
 @njit(cache=True, error_model='numpy')
+def classify(x, p):
+    """Regime of state ``x``: (side, mode, segment, hysteresis direction).
+
+    side is +1/−1 for contact on the driving/reverse flank, 0 in the gap;
+    mode is FREE (gap), DAMPED (T_g = T_c + T_d), LIMITED (T_g = 2T_c, the
+    damper limited to T_c) or SEPARATING (T_g = 0, the damper would pull).
+    """
+    return _classify(x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z], p)
+
+
+@njit(cache=True, error_model='numpy')
 def _code(side, mode, seg, hdir):
     return mode + 4 * (side + 1) + 12 * seg + 36 * (hdir + 1)
 
 
 @njit(cache=True, error_model='numpy', inline='always')
-def _rhs(x, p, side, mode, seg, hdir, t_in, t_load, dx):
-    """Right-hand side with the regime frozen; writes dx and returns T_g."""
+def _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load):
+    """Right-hand side with the regime frozen: (θ̇_i, ω̇_i, θ̇_o, ω̇_o, ż, T_g).
+
+    Scalars in, a tuple out: no array traffic in the innermost loop (an
+    array-writing version measured 3× slower per substep).
+    """
     tg = 0.0
     dz = 0.0
     if side != 0:
-        te, dte = _transmission_error(x, p)
-        delta = x[X_TI] - x[X_TO] - te
-        ddelta = x[X_WI] - x[X_WO] - dte
-        de = delta - side * p[P_BETA]
-        tc = _elastic(de, seg, x, p) + x[X_Z]
+        te, dte = _transmission_error(ti, wi, p)
+        ddelta = wi - wo - dte
+        de = ti - to - te - side * p[P_BETA]
+        tc = _elastic(de, seg, ti, p) + z
         if mode == DAMPED:
             tg = tc + p[P_C] * ddelta
         elif mode == LIMITED:
             tg = 2.0 * tc
         if p[P_TH] > 0.0:
             # Dahl: dz/dt = σ·dΔ/dt·(1 − sgn(dΔ/dt)·z/T_h), z bounded by ±T_h.
-            dz = p[P_SIGMA] * ddelta * (1.0 - hdir * x[X_Z] / p[P_TH])
-    wi = x[X_WI]
-    wo = x[X_WO]
-    fi = (p[P_FI] * wi + p[P_CI] * x[X_TI]
-          + _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I]))
-    fo = (p[P_FO] * wo + p[P_CO] * x[X_TO]
-          + _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O]))
-    dx[X_TI] = wi
-    dx[X_WI] = (t_in - tg - fi) * p[P_INV_JI]
-    dx[X_TO] = wo
-    dx[X_WO] = (tg - t_load - fo) * p[P_INV_JO]
-    dx[X_Z] = dz
-    return tg
+            dz = p[P_SIGMA] * ddelta * (1.0 - hdir * z / p[P_TH])
+    fi = p[P_FI] * wi + p[P_CI] * ti
+    fo = p[P_FO] * wo + p[P_CO] * to
+    # Friction is off in most parameter sets: test once, skip both calls.
+    if p[P_TCI] != 0.0 or p[P_TCO] != 0.0:
+        fi += _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I])
+        fo += _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O])
+    return (wi, (t_in - tg - fi) * p[P_INV_JI], wo, (tg - t_load - fo) * p[P_INV_JO],
+            dz, tg)
 
 
 @njit(cache=True, error_model='numpy')
 def rhs_auto(x, p, t_in, t_load):
-    """Right-hand side with the regime of ``x`` itself (for reference solvers)."""
+    """Right-hand side with the regime of ``x`` itself (for reference solvers).
+
+    Parameters
+    ----------
+    x : ndarray, shape (5,)
+        State [θ_i, ω_i, θ_o, ω_o, z].
+    p : ndarray
+        Packed parameters.
+    t_in, t_load : float
+        Output-referred input torque T_i = i·T_m and load torque T_l (N·m).
+
+    Returns
+    -------
+    ndarray, shape (5,)
+        dx/dt.
+    """
     side, mode, seg, hdir = classify(x, p)
+    d = _rhs(x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z], p, side, mode, seg, hdir,
+             t_in, t_load)
     dx = np.empty(N_STATE)
-    _rhs(x, p, side, mode, seg, hdir, t_in, t_load, dx)
+    for j in range(N_STATE):
+        dx[j] = d[j]
     return dx
 
 
 @njit(cache=True, error_model='numpy')
 def mesh_torque(x, p):
-    """Return the transmitted gear torque T_g (N·m at the output) of state ``x``."""
-    side, mode, seg, hdir = classify(x, p)
-    dx = np.empty(N_STATE)
-    return _rhs(x, p, side, mode, seg, hdir, 0.0, 0.0, dx)
+    """Transmitted gear torque T_g (N·m at the output) of state ``x``."""
+    ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
+    side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
+    return _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, 0.0, 0.0)[5]
 
 
 @njit(cache=True, error_model='numpy')
 def deflection(x, p):
-    """Return the relative angle Δ, elastic deflection Δe (rad) and contact side."""
-    te, _ = _transmission_error(x, p)
+    """(Δ, Δe, side): relative angle, elastic deflection (rad) and contact side."""
+    te, _ = _transmission_error(x[X_TI], x[X_WI], p)
     delta = x[X_TI] - x[X_TO] - te
     beta = p[P_BETA]
     if delta > beta:
@@ -257,7 +286,7 @@ def deflection(x, p):
 
 @njit(cache=True, error_model='numpy')
 def mechanical_energy(x, p):
-    """Return kinetic + elastic energy (J): ½J_iω_i² + ½J_oω_o² + U(Δe) + ½c_iθ_i² + ½c_oθ_o².
+    """Kinetic + elastic energy (J): ½J_iω_i² + ½J_oω_o² + U(Δe) + ½c_iθ_i² + ½c_oθ_o².
 
     U is the integral of the (ripple-free) elastic law; z is ignored.
     """
@@ -310,29 +339,42 @@ def derive(p):
 
 
 @njit(cache=True, error_model='numpy')
-def substeps_for(x, p, h):
-    """Return the number of RK4 substeps :func:`advance` takes for a period ``h``."""
+def _substeps(wi, p, h):
     omega = p[P_OMEGA]
     if p[P_RIPPLE] != 0.0 or p[P_TE] != 0.0:
-        omega += 2.0 * abs(p[P_RATIO] * x[X_WI])   # wave-generator excitation frequency
+        omega += 2.0 * abs(p[P_RATIO] * wi)   # wave-generator excitation frequency
     n = h * max(omega / SUBSTEP_CFL, (omega + p[P_LAMBDA]) / STABILITY_CFL)
     return max(1, int(math.ceil(n)))
 
 
 @njit(cache=True, error_model='numpy')
-def _rk4(x, p, side, mode, seg, hdir, t_in, t_load, h, out, k1, k2, k3, k4, tmp):
-    _rhs(x, p, side, mode, seg, hdir, t_in, t_load, k1)
-    for j in range(N_STATE):
-        tmp[j] = x[j] + 0.5 * h * k1[j]
-    _rhs(tmp, p, side, mode, seg, hdir, t_in, t_load, k2)
-    for j in range(N_STATE):
-        tmp[j] = x[j] + 0.5 * h * k2[j]
-    _rhs(tmp, p, side, mode, seg, hdir, t_in, t_load, k3)
-    for j in range(N_STATE):
-        tmp[j] = x[j] + h * k3[j]
-    _rhs(tmp, p, side, mode, seg, hdir, t_in, t_load, k4)
-    for j in range(N_STATE):
-        out[j] = x[j] + h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+def substeps_for(x, p, h):
+    """Number of RK4 substeps :func:`advance` uses for a period ``h`` from state ``x``.
+
+    n = ⌈h·max(ω/SUBSTEP_CFL, (ω + λ)/STABILITY_CFL)⌉ with the rate bounds
+    ω, λ of :func:`derive`; ω grows by the wave-generator frequency 2|i·ω_i|
+    when ripple or transmission error is on.
+    """
+    return _substeps(x[X_WI], p, h)
+
+
+@njit(cache=True, error_model='numpy')
+def _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load, h):
+    """One classical RK4 step of length h with the regime frozen; returns the new state."""
+    a1, b1, c1, d1, e1, _ = _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load)
+    hh = 0.5 * h
+    a2, b2, c2, d2, e2, _ = _rhs(ti + hh * a1, wi + hh * b1, to + hh * c1, wo + hh * d1,
+                                 z + hh * e1, p, side, mode, seg, hdir, t_in, t_load)
+    a3, b3, c3, d3, e3, _ = _rhs(ti + hh * a2, wi + hh * b2, to + hh * c2, wo + hh * d2,
+                                 z + hh * e2, p, side, mode, seg, hdir, t_in, t_load)
+    a4, b4, c4, d4, e4, _ = _rhs(ti + h * a3, wi + h * b3, to + h * c3, wo + h * d3,
+                                 z + h * e3, p, side, mode, seg, hdir, t_in, t_load)
+    h6 = h / 6.0
+    return (ti + h6 * (a1 + 2.0 * (a2 + a3) + a4),
+            wi + h6 * (b1 + 2.0 * (b2 + b3) + b4),
+            to + h6 * (c1 + 2.0 * (c2 + c3) + c4),
+            wo + h6 * (d1 + 2.0 * (d2 + d3) + d4),
+            z + h6 * (e1 + 2.0 * (e2 + e3) + e4))
 
 
 @njit(cache=True, error_model='numpy')
@@ -363,53 +405,58 @@ def advance(x, p, motor_torque, load_torque, h, stats):
     tlim = p[P_TLIM]
     tm = min(max(motor_torque, -tlim), tlim)
     t_in = tm * p[P_RATIO]
-    n = substeps_for(x, p, h)
+    ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
+    n = _substeps(wi, p, h)
     hs = h / n
-    # One allocation for all stage buffers (allocations dominate at this size).
-    work = np.empty((6, N_STATE))
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    tmp = work[4]
-    xn = work[5]
-    side, mode, seg, hdir = classify(x, p)
+    side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
     code = _code(side, mode, seg, hdir)
     remaining = h
     events = 0
+    substeps = 0
+    unlocated = 0
     while remaining > 1e-12 * h:
         step = min(hs, remaining)
         if remaining - step < 1e-9 * hs:
             step = remaining
-        _rk4(x, p, side, mode, seg, hdir, t_in, load_torque, step, xn,
-             k1, k2, k3, k4, tmp)
-        s2, m2, g2, d2 = classify(xn, p)
+        y = _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, load_torque, step)
+        s2, m2, g2, d2 = _classify(y[0], y[1], y[2], y[3], y[4], p)
         if _code(s2, m2, g2, d2) != code:
             if events < MAX_EVENTS:
+                # Bisection on the step length: the largest step that stays in
+                # the regime (lo) and the smallest that leaves it (hi).  The
+                # step is cut at hi, so the new regime starts at most
+                # EVENT_TOL past the switch; T_g is continuous there, so the
+                # error is O(EVENT_TOL²·dṪ_g) per switch.
                 lo = 0.0
                 hi = step
                 while hi - lo > EVENT_TOL:
                     mid = 0.5 * (lo + hi)
-                    _rk4(x, p, side, mode, seg, hdir, t_in, load_torque, mid, xn,
-                         k1, k2, k3, k4, tmp)
-                    sm, mm, gm, dm = classify(xn, p)
+                    ym = _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in,
+                              load_torque, mid)
+                    sm, mm, gm, dm = _classify(ym[0], ym[1], ym[2], ym[3], ym[4], p)
                     if _code(sm, mm, gm, dm) == code:
                         lo = mid
                     else:
                         hi = mid
-                _rk4(x, p, side, mode, seg, hdir, t_in, load_torque, hi, xn,
-                     k1, k2, k3, k4, tmp)
-                step = hi
+                        y = ym
+                if hi != step:
+                    step = hi
                 events += 1
             else:
-                stats[S_UNLOCATED] += 1
-        for j in range(N_STATE):
-            x[j] = xn[j]
+                unlocated += 1
+        ti, wi, to, wo, z = y
         remaining -= step
-        stats[S_SUBSTEPS] += 1
-        side, mode, seg, hdir = classify(x, p)
+        substeps += 1
+        side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
         if side == 0:
-            x[X_Z] = 0.0          # hysteresis memory is lost when the teeth separate
+            z = 0.0          # hysteresis memory is lost when the teeth separate
         code = _code(side, mode, seg, hdir)
+    x[X_TI] = ti
+    x[X_WI] = wi
+    x[X_TO] = to
+    x[X_WO] = wo
+    x[X_Z] = z
+    stats[S_SUBSTEPS] += substeps
     stats[S_EVENTS] += events
+    stats[S_UNLOCATED] += unlocated
     return tm
