@@ -1,0 +1,297 @@
+r"""Frequency response from simulation (stepped sine or chirp) and the linear analytic curve.
+
+Linear two-mass model (backlash β = 0, linear stiffness K, output-referred,
+Laplace variable s)::
+
+    M(s) = [ J_i s² + (f_i + C) s + c_i + K      −(C s + K)                   ]
+           [ −(C s + K)                          J_o s² + (f_o + C) s + c_o + K ]
+
+    [θ_i, θ_o]ᵀ = M(s)⁻¹ [T_i, −T_l]ᵀ,    T_i = i·T_m
+
+so with :math:`D = \det M`: :math:`P_i = \theta_i/T_i = M_{22}/D` and
+:math:`P_o = \theta_o/T_i = (Cs + K)/D` (rad/(N·m)).
+
+Open loop (motor torque in, output angle out): :math:`H = i\,P_o\,e^{-s\,dt/2}`
+(the torque is held over each control period, as in closed loop).
+
+Closed loop (setpoint in, output angle out), the cascade of
+:mod:`swg_actuator.control.law` in continuous form, with the sample-and-hold of
+the controller approximated by a delay of half a period::
+
+    A(s)  = K_p + K_d s/(τ_d s + 1)
+    C_v(s) = (K_v + K_i/s)·exp(−s·dt/2)
+    T_i   = C_v·[(A + k_ff s) θ_ref − (A + s) θ_fb],     θ_fb = θ_i or θ_o
+
+    H = P_o C_v (A + k_ff s) / (1 + C_v (A + s) P_fb)
+
+Saturation, backlash, piecewise stiffness, hysteresis and Coulomb friction are
+not in the linear curve; the simulated points contain all of them, which is
+what the overlay shows.
+"""
+
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+import math
+from typing import Any, Mapping, Optional, Sequence
+
+import numpy as np
+
+from swg_actuator.control.parameters import CONTROLLER_SCHEMA
+from swg_actuator.model.parameters import output_referred, validate
+
+__all__ = ['BodeData', 'linear_plant', 'linear_response', 'stepped_sine_bode', 'chirp_bode',
+           'chirp_transfer']
+
+
+@dataclass
+class BodeData:
+    """A frequency response: frequencies and complex gain.
+
+    Attributes
+    ----------
+    frequency_hz : ndarray
+        Frequencies (Hz).
+    response : ndarray of complex
+        H(j2πf); rad/rad closed loop, rad/(N·m) open loop.
+    label : str
+        Legend text.
+    kind : str
+        ``'closed_loop'`` or ``'open_loop'``.
+    linear : BodeData, optional
+        The linear analytic curve for the same parameters, for overlays.
+    """
+
+    frequency_hz: np.ndarray
+    response: np.ndarray
+    label: str = ''
+    kind: str = 'closed_loop'
+    linear: Optional['BodeData'] = field(default=None, repr=False)
+
+    @property
+    def magnitude_db(self) -> np.ndarray:
+        """20·log10|H| (dB)."""
+        return 20.0 * np.log10(np.abs(self.response))
+
+    @property
+    def phase_deg(self) -> np.ndarray:
+        """Unwrapped phase of H (deg), continued from the lowest frequency."""
+        return np.degrees(np.unwrap(np.angle(self.response)))
+
+    def bandwidth_hz(self) -> float:
+        """First frequency where |H| falls 3 dB below its lowest-frequency value (Hz).
+
+        Linear interpolation in log frequency; NaN if it never does.
+        """
+        m = self.magnitude_db
+        if m.size < 2:
+            return math.nan
+        below = np.flatnonzero(m <= m[0] - 3.0)
+        if below.size == 0:
+            return math.nan
+        k = below[0]
+        if k == 0:
+            return float(self.frequency_hz[0])
+        lf = np.log10(self.frequency_hz[k - 1:k + 1])
+        frac = (m[0] - 3.0 - m[k - 1]) / (m[k] - m[k - 1])
+        return float(10.0 ** (lf[0] + frac * (lf[1] - lf[0])))
+
+    def peak(self):
+        """(peak magnitude above the lowest-frequency value in dB, its frequency in Hz)."""
+        m = self.magnitude_db
+        if m.size == 0:
+            return math.nan, math.nan
+        k = int(np.argmax(m))
+        return float(m[k] - m[0]), float(self.frequency_hz[k])
+
+    def plot(self, axes=None, style='o', **kw):
+        """Draw magnitude and phase on two matplotlib axes (created if None).
+
+        The linear analytic curve, if attached, is drawn as a line.
+        """
+        if axes is None:
+            import matplotlib.pyplot as plt
+            _, axes = plt.subplots(2, 1, sharex=True, figsize=(7, 6))
+        ax_m, ax_p = axes
+        ax_m.semilogx(self.frequency_hz, self.magnitude_db, style, ms=4,
+                      label=self.label or 'simulation', **kw)
+        ax_p.semilogx(self.frequency_hz, self.phase_deg, style, ms=4, **kw)
+        if self.linear is not None:
+            lin = self.linear
+            ax_m.semilogx(lin.frequency_hz, lin.magnitude_db, '-', lw=1.2,
+                          label=lin.label or 'linear two-mass')
+            ax_p.semilogx(lin.frequency_hz, lin.phase_deg, '-', lw=1.2)
+        unit = 'rad/rad' if self.kind == 'closed_loop' else 'rad/(N·m)'
+        ax_m.set_ylabel(f'|H| (dB, {unit})')
+        ax_p.set_ylabel('phase (deg)')
+        ax_p.set_xlabel('frequency (Hz)')
+        ax_m.grid(True, which='both', alpha=0.3)
+        ax_p.grid(True, which='both', alpha=0.3)
+        ax_m.legend()
+        return axes
+
+
+def linear_plant(values: Mapping[str, Any], s):
+    """(P_i, P_o): θ_i/T_i and θ_o/T_i of the linear two-mass model (rad/(N·m)).
+
+    Parameters
+    ----------
+    values : mapping
+        Gear parameters (validated or partial); damping includes the lubricant
+        multiplier at the set temperature.
+    s : complex or ndarray of complex
+        Laplace variable (rad/s).
+    """
+    full = validate(dict(values))
+    r = output_referred(full)
+    i = r['ratio']
+    c_i = full['motor.linear_drag'] * i * i
+    c_o = full['output.linear_drag']
+    k, c = r['K'], r['C']
+    m11 = r['J_i'] * s * s + (r['f_i'] + c) * s + c_i + k
+    m22 = r['J_o'] * s * s + (r['f_o'] + c) * s + c_o + k
+    m12 = c * s + k
+    det = m11 * m22 - m12 * m12
+    return m22 / det, m12 / det
+
+
+def linear_response(values: Mapping[str, Any], frequency_hz, mode='closed_loop',
+                    controller: Mapping[str, Any] = None, dt: float = 1e-3) -> BodeData:
+    """Linear analytic H(j2πf) (see the module docstring for the equations).
+
+    Parameters
+    ----------
+    values : mapping
+        Gear parameters.
+    frequency_hz : array_like
+        Frequencies (Hz).
+    mode : {'closed_loop', 'open_loop'}
+    controller : mapping, optional
+        Controller overrides (closed loop); ``gear_ratio`` defaults to the gear's.
+    dt : float
+        Controller period (s) for the half-period hold delay.
+    """
+    full = validate(dict(values))
+    f = np.asarray(frequency_hz, dtype=float)
+    s = 2j * np.pi * f
+    p_i, p_o = linear_plant(full, s)
+    i = full['gear.ratio']
+    # The command computed at t_k is held over [t_k, t_k + dt]: half a period of delay.
+    hold = np.exp(-s * dt / 2.0)
+    if mode == 'open_loop':
+        return BodeData(f, i * p_o * hold, 'linear two-mass (β = 0)', 'open_loop')
+    ctrl = {'gear_ratio': i, 'torque_limit': full['motor.torque_limit']}
+    ctrl.update(controller or {})
+    g = CONTROLLER_SCHEMA.validate(ctrl)
+    # The controller assumes its own gear_ratio: the motor-side feedback it forms is
+    # θ_m/i_c = θ_i·i/i_c, and the torque it applies is T_out·i/i_c at the output.
+    scale = i / g['gear_ratio']
+    a = g['position.kp'] + g['position.kd'] * s / (g['position.derivative_time_constant']
+                                                   * s + 1.0)
+    cv = (g['velocity.kp'] + g['velocity.ki'] / s) * hold * scale
+    p_fb = p_i * scale if g['feedback'] == 'motor' else p_o
+    h = p_o * cv * (a + g['position.velocity_feedforward'] * s) / (1.0 + cv * (a + s) * p_fb)
+    return BodeData(f, h, 'linear two-mass + controller (β = 0)', 'closed_loop')
+
+
+def stepped_sine_bode(values: Mapping[str, Any], frequency_hz: Sequence[float], test,
+                      executor: Optional[Executor] = None, label: str = '') -> BodeData:
+    """Frequency response from one sine simulation per frequency.
+
+    Each point is the least-squares fundamental of θ_o over that of the input
+    (setpoint, or motor torque in open loop) after the settling time
+    (:func:`swg_actuator.study.figures.evaluate`); the linear analytic curve on
+    a dense grid is attached as ``linear``.
+
+    Parameters
+    ----------
+    values : mapping
+        Gear parameters.
+    frequency_hz : sequence of float
+        Test frequencies (Hz).
+    test : TestCondition
+        Template (kind is forced to ``'sine'``; amplitude, loop, controller kept).
+    executor : concurrent.futures.Executor, optional
+        Runs the frequencies in parallel; serial if None.
+    """
+    from swg_actuator.study.figures import evaluate
+    freqs = np.asarray(sorted(float(f) for f in frequency_hz))
+    tests = [test.with_overrides(kind='sine', frequency=f,
+                                 settle=max(test.settle, 3.0 / f), duration=None)
+             for f in freqs]
+    full = validate(dict(values))
+    if executor is None:
+        results = [evaluate(full, t, keep_trace=False) for t in tests]
+    else:
+        results = list(executor.map(evaluate, [full] * len(tests), tests,
+                                    [False] * len(tests)))
+    h = np.array([10.0 ** (r.figures.amplitude_ratio_db / 20.0)
+                  * np.exp(-1j * np.radians(r.figures.phase_lag_deg)) for r in results])
+    dense = np.logspace(np.log10(freqs[0]), np.log10(freqs[-1]), 400)
+    lin = linear_response(full, dense, test.mode, test.controller, test.dt)
+    return BodeData(freqs, h, label or 'simulation (stepped sine)', test.mode, lin)
+
+
+def chirp_transfer(traj, test, bands: int = 60) -> BodeData:
+    r"""Empirical transfer function of a chirp run: :math:`H = Y(f)/U(f)`.
+
+    U and Y are the FFTs of the input (setpoint or motor torque) and of θ_o over
+    the sweep window, both detrended; the ratio is averaged in ``bands``
+    log-spaced bands between the chirp's start and end frequencies (a chirp
+    puts its energy there and nowhere else).
+
+    Parameters
+    ----------
+    traj : Trajectory
+        A simulated chirp run.
+    test : TestCondition
+        The chirp test that produced it.
+    bands : int
+        Number of log-spaced output points.
+    """
+    t = traj.t
+    t0 = test.start_delay
+    t1 = t0 + test.chirp_duration
+    sel = (t >= t0) & (t <= t1)
+    u = traj.setpoint[sel]
+    y = traj.output_angle[sel]
+    tt = t[sel]
+    if tt.size < 16:
+        return BodeData(np.zeros(0), np.zeros(0, complex), 'chirp', test.mode)
+    # Remove offsets and linear drift (open loop: the rigid-body motion) before the FFT.
+    u = u - np.polyval(np.polyfit(tt - t0, u, 1), tt - t0)
+    y = y - np.polyval(np.polyfit(tt - t0, y, 1), tt - t0)
+    dt = float(np.median(np.diff(tt)))
+    uf = np.fft.rfft(u)
+    yf = np.fft.rfft(y)
+    freqs = np.fft.rfftfreq(tt.size, dt)
+    f_lo = min(test.frequency, test.chirp_end_frequency)
+    f_hi = max(test.frequency, test.chirp_end_frequency)
+    # Stay clear of the sweep ends, where the finite window leaks.
+    edges = np.logspace(np.log10(f_lo * 1.1), np.log10(f_hi * 0.9), bands + 1)
+    fc, hc = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        m = (freqs >= a) & (freqs < b)
+        if not np.any(m):
+            continue
+        # H1 estimate over the band: Σ Y U* / Σ |U|².
+        hc.append(np.sum(yf[m] * np.conj(uf[m])) / np.sum(np.abs(uf[m]) ** 2))
+        fc.append(math.sqrt(a * b))
+    return BodeData(np.array(fc), np.array(hc), 'simulation (chirp)', test.mode)
+
+
+def chirp_bode(values: Mapping[str, Any], test, label: str = '') -> BodeData:
+    """Run the chirp ``test`` on ``values`` and return its transfer estimate.
+
+    The linear analytic curve over the same band is attached as ``linear``.
+    """
+    from swg_actuator.scenario import simulate
+    full = validate(dict(values))
+    if test.kind != 'chirp':
+        test = test.with_overrides(kind='chirp')
+    data = chirp_transfer(simulate(full, test.scenario(full)), test)
+    data.label = label or data.label
+    if data.frequency_hz.size:
+        dense = np.logspace(np.log10(data.frequency_hz[0]), np.log10(data.frequency_hz[-1]),
+                            400)
+        data.linear = linear_response(full, dense, test.mode, test.controller, test.dt)
+    return data
