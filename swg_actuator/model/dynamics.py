@@ -169,20 +169,21 @@ def _classify(ti, wi, to, wo, z, p):
     seg = _segment(de, p)
     tc = _elastic(de, seg, ti, p) + z
     td = p[P_C] * ddelta
+    # The branches of max(0, T_c + min(T_c, T_d)) (mirrored on the − flank).
+    # Separation has two faces: T_c + T_d ≤ 0 with the damper unlimited, and
+    # T_c ≤ 0 with it limited; the second is reachable only when the Dahl
+    # torque z outweighs the spring, and without it the LIMITED torque 2·T_c
+    # would pull the teeth together.
     if side > 0:
-        if tc + td <= 0.0:
-            mode = SEPARATING
-        elif td <= tc:
-            mode = DAMPED
+        if td <= tc:
+            mode = DAMPED if tc + td > 0.0 else SEPARATING
         else:
-            mode = LIMITED
+            mode = LIMITED if tc > 0.0 else SEPARATING
     else:
-        if tc + td >= 0.0:
-            mode = SEPARATING
-        elif td >= tc:
-            mode = DAMPED
+        if td >= tc:
+            mode = DAMPED if tc + td < 0.0 else SEPARATING
         else:
-            mode = LIMITED
+            mode = LIMITED if tc < 0.0 else SEPARATING
     hdir = 0
     if p[P_TH] > 0.0:
         hdir = 1 if ddelta >= 0.0 else -1

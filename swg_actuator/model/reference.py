@@ -29,6 +29,7 @@ surface                           meaning
 ================================  =========================================
 Δ − β = 0, Δ + β = 0              contact starts / ends on the ± flank
 s·(T_c + T_d) = 0                 separation (the damper would pull)
+s·T_c = 0                         separation in the LIMITED mode (only with z)
 s·(T_c − T_d) = 0                 damper limit T_d = T_c (LIMITED mode)
 s·Δe − φ1 = 0, s·Δe − φ2 = 0      piecewise-stiffness breakpoints
 dΔ/dt = 0                         hysteresis branch (only with T_h > 0)
@@ -136,8 +137,8 @@ def regime(x, p):
     """Regime of state ``x``: (flank s, mode, stiffness segment, hysteresis direction).
 
     s = +1/−1 when Δ > β / Δ < −β, else 0 (the gap, mode ``'free'``).  On
-    flank s, with T_c and T_d as in the module docstring: ``'separating'`` if
-    s·(T_c + T_d) ≤ 0, else ``'damped'`` if s·T_d ≤ s·T_c, else ``'limited'``.
+    flank s, with u = s·T_c and v = s·T_d: ``'separating'`` if
+    u + min(u, v) ≤ 0, else ``'damped'`` if v ≤ u, else ``'limited'``.
     The hysteresis direction is sgn(dΔ/dt) (+1 at 0) when T_h > 0, else 0.
     """
     delta, ddelta = _kinematics(x, p)
@@ -151,10 +152,12 @@ def regime(x, p):
     a = s * (delta - s * beta)
     seg = _segment(a, p)
     tc = s * _spring(a, seg, x[X_TI], p) + x[X_Z]
-    td = p[P_C] * ddelta
-    if s * (tc + td) <= 0.0:
+    # Flank-signed torques: positive when they push the driven flank.
+    u = s * tc
+    v = s * p[P_C] * ddelta
+    if u + min(u, v) <= 0.0:
         mode = SEPARATING
-    elif s * td <= s * tc:
+    elif v <= u:
         mode = DAMPED
     else:
         mode = LIMITED
@@ -225,7 +228,7 @@ def surfaces(x, p, reg):
 
     Returns a list; each entry changes sign where the regime changes (see the
     table in the module docstring).  In the gap: [Δ − β, Δ + β].  On flank s:
-    [s·Δe, s·(T_c + T_d), s·(T_c − T_d)] + [s·Δe − φ1, s·Δe − φ2] (piecewise)
+    [s·Δe, s·(T_c + T_d), s·T_c, s·(T_c − T_d)] + [s·Δe − φ1, s·Δe − φ2] (piecewise)
     + [dΔ/dt] (hysteresis).
     """
     s, _, seg, _ = reg
@@ -236,7 +239,7 @@ def surfaces(x, p, reg):
     a = s * (delta - s * beta)
     tc = s * _spring(a, seg, x[X_TI], p) + x[X_Z]
     td = p[P_C] * ddelta
-    out = [a, s * (tc + td), s * (tc - td)]
+    out = [a, s * (tc + td), s * tc, s * (tc - td)]
     if p[P_PIECEWISE] != 0.0:
         phi1, phi2 = _breakpoints(p)
         out += [a - phi1, a - phi2]
