@@ -1,0 +1,427 @@
+"""analyzer_node: record the loop to a rosbag2 MCAP bag and publish the online phase lag.
+
+Wiring only: serialized (``raw``) subscriptions feed :class:`~swg_actuator.bag.writer.
+BagWriter` untouched; ``setpoint`` and ``joint_states`` are also deserialized into the
+:class:`~swg_actuator.analysis.online.OnlineAnalyzer`, whose figures go out on
+``analysis/phase_lag`` (std_msgs/Float64, deg, positive = output lags) and
+``/diagnostics``.
+"""
+
+import importlib
+import os
+import time
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.serialization import deserialize_message
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from ..analysis.online import OnlineAnalyzer
+from ..bag.writer import BagWriteError, BagWriter, default_bag_path
+
+__all__ = ['AnalyzerNode', 'main', 'DEFAULT_TOPICS', 'KNOWN_TYPES', 'make_executor']
+
+DEFAULT_TOPICS = ['joint_states', 'joint_commands', 'setpoint', 'gear_torque', 'motor_torque',
+                  'gear_deflection', 'load_torque', 'analysis/phase_lag', '/diagnostics',
+                  '/parameter_events', '/clock']
+
+#: Types of the loop's public topics, so they are subscribed before any publisher is up
+#: (nothing of the first second is lost). Others are taken from the graph when they appear.
+KNOWN_TYPES = {
+    'joint_states': 'sensor_msgs/msg/JointState',
+    'joint_commands': 'sensor_msgs/msg/JointState',
+    'setpoint': 'sensor_msgs/msg/JointState',
+    'gear_torque': 'geometry_msgs/msg/WrenchStamped',
+    'motor_torque': 'geometry_msgs/msg/WrenchStamped',
+    'gear_deflection': 'geometry_msgs/msg/Vector3Stamped',
+    'analysis/phase_lag': 'std_msgs/msg/Float64',
+    'diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    'parameter_events': 'rcl_interfaces/msg/ParameterEvent',
+}
+# 1 kHz joint_states: a 2 s queue rides out a slow disk flush without dropping.
+_DEPTH = 2000
+
+
+def make_executor():
+    """Return the executor: SingleThreadedExecutor, or EventsExecutor on request.
+
+    ``rclpy.experimental.EventsExecutor`` would cost about a third of the CPU at 1 kHz,
+    but with the rclpy 7.1.6 wheels used here its timers never fire, discovery stalls and
+    SIGINT/SIGTERM are ignored (measured: a 10 ms timer never ran in 10 s). So it is
+    opt-in with ``SWG_EXECUTOR=events`` for installations where it works.
+    """
+    if os.environ.get('SWG_EXECUTOR', '') == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return SingleThreadedExecutor()
+
+
+def _msg_class(type_name):
+    pkg, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def _duration(d):
+    ns = d.nanoseconds
+    return {'sec': int(ns // 1_000_000_000), 'nsec': int(ns % 1_000_000_000)}
+
+
+def qos_dict(q):
+    """Convert an rclpy QoSProfile to the metadata-v9 dict rosbag2 stores."""
+    return {
+        'history': q.history.name.lower(), 'depth': int(q.depth),
+        'reliability': q.reliability.name.lower(), 'durability': q.durability.name.lower(),
+        'deadline': _duration(q.deadline), 'lifespan': _duration(q.lifespan),
+        'liveliness': q.liveliness.name.lower(),
+        'liveliness_lease_duration': _duration(q.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(q.avoid_ros_namespace_conventions),
+    }
+
+
+def _kv(key, value):
+    if isinstance(value, float):
+        value = f'{value:.6g}'
+    return KeyValue(key=key, value=str(value))
+
+
+class _Topic:
+    """Book-keeping of one recorded topic."""
+
+    __slots__ = ('name', 'type', 'sub', 'reliable', 'received', 'lost')
+
+    def __init__(self, name, type_name):
+        self.name, self.type = name, type_name
+        self.sub, self.reliable, self.received, self.lost = None, True, 0, 0
+
+
+class AnalyzerNode(Node):
+    """Recorder and online loop analyzer (see module docstring)."""
+
+    def __init__(self):
+        super().__init__('analyzer_node')
+        self._declare_parameters()
+        p = self.get_parameter
+        self._record = p('record').value
+        self._ratio_from_sim = p('ratio').value == 0.0
+        self._freq_from_setpoint = p('excitation_frequency').value == 0.0
+        self._output_joint = p('output_joint').value
+        self._input_joint = p('input_joint').value
+        self.analyzer = OnlineAnalyzer(
+            window_periods=p('window_periods').value,
+            excitation_frequency=p('excitation_frequency').value,
+            ratio=p('ratio').value or 80.0)
+        self._t0_ns = None
+        self._gaps = 0
+        self._last_js_stamp = None
+        self._write_error = ''
+        self.writer = None
+        self.bag_path = p('bag_path').value or default_bag_path()
+        if self._record:
+            try:
+                self.writer = BagWriter(self.bag_path)
+                self.get_logger().info(f'recording to {self.bag_path}')
+            except BagWriteError as exc:
+                self._write_error = str(exc)
+                self.get_logger().error(f'not recording: {exc}')
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._lag_pub = self.create_publisher(Float64, 'analysis/phase_lag', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._topics = {}
+        self._analysis_names = {self.resolve_topic_name('joint_states'): 'js',
+                                self.resolve_topic_name('setpoint'): 'sp'}
+        self._recorded = set()
+        for name in p('topics').value:
+            known = KNOWN_TYPES.get(name.lstrip('/'))
+            full = self.resolve_topic_name(name)
+            self._recorded.add(full)
+            self._topics[full] = _Topic(full, known)
+            if known:
+                self._subscribe(self._topics[full])
+        # analysis topics are needed even when not recorded
+        for full in self._analysis_names:
+            if full not in self._topics:
+                t = self._topics[full] = _Topic(full, 'sensor_msgs/msg/JointState')
+                self._subscribe(t)
+        self._sim_params = AsyncParameterClient(self, 'sim_node') \
+            if self._ratio_from_sim else None
+        self._sp_params = AsyncParameterClient(self, 'setpoint_node') \
+            if self._freq_from_setpoint else None
+        self._pending = {}
+        self._analysis_timer = self.create_timer(1.0 / p('publish_rate').value,
+                                                 self._on_analysis_timer)
+        self._graph_timer = self.create_timer(1.0, self._on_graph_timer)
+        self._flush_timer = self.create_timer(0.25, self._on_flush_timer)
+
+    # -- parameters -----------------------------------------------------------------------
+    def _declare_parameters(self):
+        def desc(text, lo=None, hi=None, read_only=False, kind=None):
+            d = ParameterDescriptor(description=text, read_only=read_only)
+            if kind is not None:
+                d.type = kind
+            if lo is not None:
+                d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi)]
+            return d
+
+        self.declare_parameter('record', True, desc(
+            'record the topics to an MCAP bag (bool, read-only)', read_only=True))
+        self.declare_parameter('bag_path', '', desc(
+            "bag directory (string, read-only); '' = ./swg_bags/rosbag2_<timestamp>",
+            read_only=True))
+        self.declare_parameter('topics', DEFAULT_TOPICS, desc(
+            'topics to record (string array, read-only); relative names resolve in the '
+            'node namespace; unknown types are taken from the graph', read_only=True,
+            kind=ParameterType.PARAMETER_STRING_ARRAY))
+        self.declare_parameter('excitation_frequency', 0.0, desc(
+            'excitation frequency f in Hz, range [0, 500]; 0 = ask setpoint_node, '
+            'else estimate from the setpoint', 0.0, 500.0))
+        self.declare_parameter('window_periods', 5.0, desc(
+            'analysis window in excitation periods, range [1, 100]', 1.0, 100.0))
+        self.declare_parameter('publish_rate', 2.0, desc(
+            'rate of analysis/phase_lag and /diagnostics in Hz, range [0.1, 50]', 0.1, 50.0))
+        self.declare_parameter('ratio', 80.0, desc(
+            'gear ratio i (dimensionless, signed) for the across-gear lag θ_m/i vs θ_o, '
+            'range [-1000, 1000]; 0 = read gear.ratio from sim_node', -1000.0, 1000.0))
+        self.declare_parameter('output_joint', 'output_joint', desc(
+            'JointState name of the gear output (string, read-only)', read_only=True))
+        self.declare_parameter('input_joint', 'input_joint', desc(
+            'JointState name of the motor shaft (string, read-only)', read_only=True))
+
+    def _on_set_parameters(self, params):
+        for prm in params:
+            if prm.name == 'ratio' and prm.value == 0.0 and not self._ratio_from_sim:
+                return SetParametersResult(successful=False,
+                                           reason='ratio 0 is only valid at start-up')
+        for prm in params:
+            if prm.name == 'excitation_frequency':
+                self.analyzer.excitation_frequency = float(prm.value)
+            elif prm.name == 'window_periods':
+                self.analyzer.window_periods = float(prm.value)
+            elif prm.name == 'ratio' and prm.value != 0.0:
+                self.analyzer.ratio = float(prm.value)
+            elif prm.name == 'publish_rate':
+                self._analysis_timer.timer_period_ns = int(1e9 / prm.value)
+        return SetParametersResult(successful=True)
+
+    # -- subscriptions --------------------------------------------------------------------
+    def _subscribe(self, topic, reliable=True):
+        qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_DEPTH,
+                         reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                      else ReliabilityPolicy.BEST_EFFORT),
+                         durability=DurabilityPolicy.VOLATILE)
+        if topic.sub is not None:
+            self.destroy_subscription(topic.sub)
+
+        def lost(info, topic=topic):
+            topic.lost += info.total_count_change
+
+        kind = self._analysis_names.get(topic.name)
+        topic.sub = self.create_subscription(
+            _msg_class(topic.type), topic.name,
+            lambda data, t=topic, k=kind: self._on_raw(t, k, data), qos, raw=True,
+            event_callbacks=SubscriptionEventCallbacks(message_lost=lost))
+        topic.reliable = reliable
+
+    def _on_raw(self, topic, kind, data):
+        topic.received += 1
+        if self.writer is not None and topic.name in self._recorded:
+            self._record_message(topic, data)
+        if kind is not None:
+            self._feed(kind, deserialize_message(data, JointState))
+
+    def _record_message(self, topic, data):
+        now = self.get_clock().now().nanoseconds
+        try:
+            if not self.writer.has_topic(topic.name):
+                qos = [qos_dict(i.qos_profile)
+                       for i in self.get_publishers_info_by_topic(topic.name)]
+                self.writer.add_topic(topic.name, topic.type, qos or None)
+            self.writer.write(topic.name, data, now)
+        except BagWriteError as exc:
+            self._write_error = str(exc)
+            self.get_logger().error(f'recording stopped: {exc}')
+            self._close_writer()
+
+    def _feed(self, kind, msg):
+        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if self._t0_ns is None:
+            self._t0_ns = stamp
+        t = (stamp - self._t0_ns) * 1e-9  # relative seconds keep full float resolution
+        names = list(msg.name)
+        if kind == 'sp':
+            i = names.index(self._output_joint) if self._output_joint in names else 0
+            if len(msg.position) > i:
+                self.analyzer.add_setpoint(t, msg.position[i])
+            return
+        io = names.index(self._output_joint) if self._output_joint in names else 1
+        ii = names.index(self._input_joint) if self._input_joint in names else 0
+        if len(msg.position) <= max(io, ii):
+            return
+        tq = msg.effort[io] if len(msg.effort) > io else float('nan')
+        self.analyzer.add_state(t, msg.position[ii], msg.position[io], tq)
+        if self._last_js_stamp is not None and stamp - self._last_js_stamp > 1_500_000:
+            self._gaps += 1  # more than 1.5 nominal 1 kHz periods between samples
+        self._last_js_stamp = stamp
+
+    # -- timers ---------------------------------------------------------------------------
+    def _on_flush_timer(self):
+        if self.writer is not None:
+            try:
+                self.writer.maybe_flush()
+            except BagWriteError as exc:
+                self._write_error = str(exc)
+                self._close_writer()
+
+    def _on_graph_timer(self):
+        graph = dict(self.get_topic_names_and_types())
+        for t in self._topics.values():
+            types = graph.get(t.name)
+            if t.type is None and types:
+                t.type = types[0]
+                try:
+                    self._subscribe(t)
+                except (ImportError, AttributeError) as exc:
+                    self.get_logger().warn(f'cannot record {t.name} ({t.type}): {exc}')
+                    t.type = None
+            elif t.sub is not None and t.reliable and types:
+                infos = self.get_publishers_info_by_topic(t.name)
+                if infos and all(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                                 for i in infos):
+                    self._subscribe(t, reliable=False)  # else we would never match them
+        self._poll_parameters()
+
+    def _poll_parameters(self):
+        if self._sim_params is not None and 'sim' not in self._pending \
+                and self._sim_params.services_are_ready():
+            fut = self._sim_params.get_parameters(['gear.ratio'])
+            self._pending['sim'] = fut
+            fut.add_done_callback(self._on_sim_params)
+        if self._sp_params is not None and 'sp' not in self._pending \
+                and self._sp_params.services_are_ready():
+            fut = self._sp_params.get_parameters(['frequency', 'waveform'])
+            self._pending['sp'] = fut
+            fut.add_done_callback(self._on_setpoint_params)
+
+    def _on_sim_params(self, fut):
+        try:
+            v = fut.result().values[0]
+            if v.type == ParameterType.PARAMETER_DOUBLE and v.double_value != 0.0:
+                self.analyzer.ratio = v.double_value
+                self._sim_params = None  # got it; gear.ratio changes are rare
+        except Exception as exc:  # noqa: BLE001 - a remote failure must not stop the node
+            self.get_logger().warn(f'reading sim_node gear.ratio failed: {exc}')
+        self._pending.pop('sim', None)
+
+    def _on_setpoint_params(self, fut):
+        try:
+            f, w = fut.result().values
+            if w.string_value == 'sine' and f.type == ParameterType.PARAMETER_DOUBLE \
+                    and f.double_value > 0:
+                self.analyzer.excitation_frequency = f.double_value
+            else:
+                self.analyzer.excitation_frequency = 0.0  # estimate from the data
+        except Exception as exc:  # noqa: BLE001
+            self.get_logger().warn(f'reading setpoint_node parameters failed: {exc}')
+        self._pending.pop('sp', None)
+
+    def _on_analysis_timer(self):
+        t_start = time.perf_counter()
+        result = self.analyzer.update()
+        status = DiagnosticStatus(name='analyzer_node: analysis', hardware_id='swg_actuator')
+        status.level = DiagnosticStatus.OK
+        values = []
+        if result is None:
+            status.level = DiagnosticStatus.WARN
+            status.message = 'waiting for setpoint and joint_states'
+        else:
+            values.append(_kv('waveform', result.waveform))
+            status.message = f'waveform {result.waveform}'
+            if result.sine is not None:
+                s = result.sine
+                self._lag_pub.publish(Float64(data=float(s.phase_lag_deg)))
+                status.message = (f'phase lag {s.phase_lag_deg:.2f} deg at '
+                                  f'{s.frequency_hz:.4g} Hz')
+                for k, v in s.as_dict().items():
+                    values.append(_kv(k, v))
+            for i, st in enumerate(result.steps[-1:]):
+                for k, v in st.as_dict().items():
+                    values.append(_kv(f'step.{k}', v))
+            if result.limit_cycle is not None:
+                for k, v in result.limit_cycle.as_dict().items():
+                    values.append(_kv(f'limit_cycle.{k}', v))
+        values.append(_kv('ratio', self.analyzer.ratio))
+        values.append(_kv('analysis_ms', (time.perf_counter() - t_start) * 1e3))
+        status.values = values
+        arr = DiagnosticArray(status=[status, self._recorder_status()])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(arr)
+
+    def _recorder_status(self):
+        st = DiagnosticStatus(name='analyzer_node: recorder', hardware_id='swg_actuator')
+        counts = self.writer.counts() if self.writer is not None else {}
+        lost = sum(t.lost for t in self._topics.values())
+        if self._write_error:
+            st.level = DiagnosticStatus.ERROR
+            st.message = f'not recording: {self._write_error}'
+        elif not self._record:
+            st.level = DiagnosticStatus.OK
+            st.message = 'recording disabled (record:=false)'
+        elif lost:
+            st.level = DiagnosticStatus.WARN
+            st.message = f'{lost} messages lost by the middleware'
+        else:
+            st.level = DiagnosticStatus.OK
+            st.message = f'recording {sum(counts.values())} messages'
+        st.values = [_kv('bag_path', self.bag_path), _kv('dropped', lost),
+                     _kv('joint_states_stamp_gaps', self._gaps)]
+        st.values += [_kv(f'recorded {n}', c) for n, c in sorted(counts.items())]
+        return st
+
+    # -- shutdown -------------------------------------------------------------------------
+    def _close_writer(self):
+        w, self.writer = self.writer, None
+        if w is not None:
+            try:
+                w.close()
+            except BagWriteError as exc:
+                self._write_error = str(exc)
+
+    def close_bag(self):
+        """Finish the bag (MCAP summary and metadata.yaml); safe to call twice."""
+        w = self.writer
+        self._close_writer()
+        if w is not None:
+            self.get_logger().info(f'bag closed: {self.bag_path} ({w.message_count} messages)')
+
+
+def main(args=None):
+    """Run analyzer_node until SIGINT/SIGTERM, then close the bag completely."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = AnalyzerNode()
+        executor = make_executor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close_bag()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
