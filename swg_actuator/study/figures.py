@@ -111,6 +111,9 @@ class TestCondition:
     settle: float = 1.0
     limit_cycle_after: float = 1.0
 
+    # Not a pytest test class despite its name.
+    __test__ = False
+
     def __post_init__(self):
         if self.kind not in KINDS:
             raise ValueError(f"test = {self.kind!r} refused: must be one of {', '.join(KINDS)}")

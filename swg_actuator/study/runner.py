@@ -21,6 +21,9 @@ from swg_actuator.study.figures import evaluate, FIGURE_UNITS, RunFigures, RunRe
 from swg_actuator.study.figures import TestCondition
 from swg_actuator.study.variants import Variant
 
+#: Below this many variants the default is to run in-process (see run_variants).
+_AUTO_PARALLEL = 16
+
 __all__ = ['SweepResult', 'run_variants', 'test_for', 'format_value']
 
 
@@ -175,7 +178,10 @@ def run_variants(variants: Sequence[Variant], test: TestCondition,
         processes is created (serial in-process when ``workers`` is 1 or there
         is a single variant).
     workers : int, optional
-        Process count for the default executor; default ``os.cpu_count()``.
+        Process count for the default executor.  Default: ``os.cpu_count()``
+        for 16 variants or more, else 1 -- a fresh worker process costs about
+        1.5 s (imports and loading the compiled kernels), more than a dozen
+        ~20 ms simulations.
     progress : bool
         Show a tqdm progress bar on stderr.
     keep_trace : bool
@@ -185,7 +191,10 @@ def run_variants(variants: Sequence[Variant], test: TestCondition,
     """
     items = [(v.gear, test_for(v, test), keep_trace) for v in variants]
     n = len(items)
-    nw = workers if workers is not None else (os.cpu_count() or 1)
+    if workers is None:
+        nw = (os.cpu_count() or 1) if n >= _AUTO_PARALLEL else 1
+    else:
+        nw = workers
     if nw < 1:
         raise ValueError(f'workers = {nw} refused: must be >= 1')
     bar = None
