@@ -1,0 +1,81 @@
+"""The fast batch integrator matches the event-located reference in closed loop.
+
+Specification (max |θ_o − θ_o,ref| over every control period, rad):
+
+=====================  ==========================================  =========
+gear                   scenario                                    tolerance
+=====================  ==========================================  =========
+article_nominal        2 s sine 0.05 rad 2 Hz, backlash impacts    1e-6
+article_nominal        2 s step 0.05 rad                           1e-6
+article_literal        0.5 s sine 0.05 rad 2 Hz (stiff, J_i/6400)  1e-6
+catalog_piecewise      1 s sine (K1/K2/K3, Coulomb/Stribeck,       1e-6
+                       Dahl hysteresis, ripple, TE)
+=====================  ==========================================  =========
+
+The reference (:mod:`swg_actuator.model.reference`) runs the same
+zero-order-hold controller timing with scipy DOP853 at rtol 1e-11.  The
+controller is the batch kernel's own law, so both see the same commands as
+long as the states agree.  Also: the mesh damper never pulls separating teeth
+together along a closed-loop run with impacts.
+"""
+
+import numpy as np
+import pytest
+
+from swg_actuator.model.parameters import preset
+from swg_actuator.model.reference import simulate_reference
+from swg_actuator.scenario import COLUMNS, Scenario, simulate, simulate_many
+
+
+def _sine(duration, frequency=2.0):
+    return Scenario(duration=duration, dt=1e-3,
+                    setpoint={'waveform': 'sine', 'amplitude': 0.05, 'frequency': frequency,
+                              'start_delay': 0.1})
+
+
+CASES = [
+    ('article_nominal', _sine(2.0), 1e-6),
+    ('article_nominal', Scenario(duration=2.0, dt=1e-3,
+                                 setpoint={'waveform': 'step', 'amplitude': 0.05,
+                                           'start_delay': 0.1}), 1e-6),
+    ('article_literal', _sine(0.5), 1e-6),
+    ('catalog_piecewise', _sine(1.0), 1e-6),
+]
+
+
+@pytest.mark.parametrize('name,scenario,tol', CASES,
+                         ids=[f'{c[0]}-{c[1].setpoint["waveform"]}' for c in CASES])
+def test_fast_integrator_matches_reference(name, scenario, tol):
+    values = preset(name)
+    fast = simulate(values, scenario)
+    ref = simulate_reference(values, scenario)
+    assert fast.data.shape == ref.data.shape
+    # The run must exercise the backlash: teeth change flank or leave contact.
+    assert ref.stats['events'] >= 10
+    assert np.ptp(ref.output_angle) > 0.05
+    err = np.abs(fast.output_angle - ref.output_angle).max()
+    assert err <= tol, f'{name}: max |θ_o error| = {err:.3g} rad > {tol:g}'
+    # Motor angle (output-referred) to the same tolerance.
+    ratio = values['gear.ratio']
+    err_i = np.abs(fast.motor_angle - ref.motor_angle).max() / abs(ratio)
+    assert err_i <= tol, f'{name}: max |θ_i error| = {err_i:.3g} rad'
+
+
+def test_damper_never_pulls_along_a_closed_loop_run():
+    tr = simulate(preset('article_nominal', **{'gear.mesh_damping': 50.0}), _sine(2.0, 5.0))
+    side = tr.contact
+    assert (side == 0).any() and (side == 1).any() and (side == -1).any()
+    assert (tr.gear_torque[side > 0] >= 0.0).all()
+    assert (tr.gear_torque[side < 0] <= 0.0).all()
+    assert (tr.gear_torque[side == 0] == 0.0).all()
+
+
+def test_simulate_many_equals_serial_runs():
+    base = preset('article_nominal')
+    variants = [dict(base, **{'gear.backlash': b}) for b in (0.0, 1e-3, 4e-3)]
+    sc = _sine(0.3)
+    many = simulate_many(variants, sc)
+    for v, tr in zip(variants, many):
+        one = simulate(v, sc)
+        np.testing.assert_array_equal(tr.data, one.data)
+        assert tr.data.shape[1] == len(COLUMNS)
