@@ -12,7 +12,8 @@ re-mapped so that each stored energy is kept:
 * kinetic: ω_new = ω_old·√(J_old/J_new), per inertia (also for a ratio change,
   since J_i = J_m·i²);
 * elastic: the deflection Δe is re-solved from U_new(Δe_new) = U_old(Δe_old)
-  on the same flank, and θ_i shifted accordingly (a sub-arcminute move);
+  on the same flank, and θ_i solved so that the new relative angle holds
+  under the new parameters (transmission error included);
 * backlash: in contact, the elastic deflection is kept (θ_i moves with the
   flank); in the gap, the relative angle is clamped into the new gap.
 
@@ -137,8 +138,11 @@ def _elastic_energy(de: float, p: np.ndarray) -> float:
     x[dyn.X_TI] = p[dyn.P_BETA] + abs(de)
     # Ripple and transmission error are angle-dependent; evaluate at θ_i's
     # flank position with both off so only the elastic law counts.
+    # (The drag springs c_i, c_o store ½cθ², not mesh energy: leave them out.)
     q = p.copy()
     q[dyn.P_TE] = 0.0
+    q[dyn.P_CI] = 0.0
+    q[dyn.P_CO] = 0.0
     return dyn.mechanical_energy(x, q)
 
 
@@ -147,7 +151,6 @@ def _remap_state(x: np.ndarray, old_p: np.ndarray, new_p: np.ndarray) -> np.ndar
     for w, j in ((dyn.X_WI, dyn.P_JI), (dyn.X_WO, dyn.P_JO)):
         y[w] = x[w] * math.sqrt(old_p[j] / new_p[j])
     delta, de, side = dyn.deflection(x, old_p)
-    te = delta - (x[dyn.X_TI] - x[dyn.X_TO])    # −e_TE at the current angle
     beta = new_p[dyn.P_BETA]
     if side == 0:
         new_delta = min(max(delta, -beta), beta)
@@ -155,8 +158,27 @@ def _remap_state(x: np.ndarray, old_p: np.ndarray, new_p: np.ndarray) -> np.ndar
         target = _elastic_energy(de, old_p)
         new_de = _solve_deflection(target, abs(de), new_p)
         new_delta = side * (beta + new_de)
-    y[dyn.X_TI] = x[dyn.X_TO] + new_delta - te
+    # Δ = θ_i − θ_o − e_TE(θ_i) under the *new* parameters (the transmission
+    # error depends on θ_i and on the ratio), so θ_i is solved, not shifted.
+    y[dyn.X_TI] = _solve_input_angle(x[dyn.X_TO], new_delta, x[dyn.X_TI], new_p)
     return y
+
+
+def _solve_input_angle(theta_o: float, delta: float, guess: float, p: np.ndarray) -> float:
+    """θ_i with θ_i − θ_o − e_TE·sin(2iθ_i + φ) = Δ (Newton from ``guess``)."""
+    e = p[dyn.P_TE]
+    if e == 0.0:
+        return theta_o + delta
+    k2 = 2.0 * p[dyn.P_RATIO]
+    phase = p[dyn.P_TE_PHASE]
+    th = guess
+    for _ in range(100):
+        arg = k2 * th + phase
+        step = (th - theta_o - e * math.sin(arg) - delta) / (1.0 - e * k2 * math.cos(arg))
+        th -= step
+        if abs(step) <= 1e-16 * max(1.0, abs(th)):
+            break
+    return th
 
 
 def _solve_deflection(target: float, guess: float, p: np.ndarray) -> float:
