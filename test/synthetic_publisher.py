@@ -17,6 +17,7 @@ import sys
 import time
 
 import rclpy
+import rclpy.duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -83,7 +84,9 @@ def main(argv=None):
         pub_sp.publish(sp)
         pub_js.publish(js)
         n += 1
-    time.sleep(0.5)  # let reliable DDS deliver the tail before the process ends
+    # reliable DDS: do not exit before every matched reader acknowledged every sample
+    pub_sp.wait_for_all_acked(rclpy.duration.Duration(seconds=args.wait))
+    pub_js.wait_for_all_acked(rclpy.duration.Duration(seconds=args.wait))
     print(json.dumps({'setpoint': n, 'joint_states': n}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()

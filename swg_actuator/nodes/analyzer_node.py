@@ -9,10 +9,12 @@ BagWriter` untouched; ``setpoint`` and ``joint_states`` are also deserialized in
 
 import importlib
 import os
+import sys
 import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
@@ -47,8 +49,12 @@ KNOWN_TYPES = {
     'diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
     'parameter_events': 'rcl_interfaces/msg/ParameterEvent',
 }
-# 1 kHz joint_states: a 2 s queue rides out a slow disk flush without dropping.
-_DEPTH = 2000
+# 1 kHz joint_states: a 5 s queue rides out a slow disk flush or a CPU-starved second
+# without the middleware overwriting unread samples (keep_last).
+_DEPTH = 5000
+# Messages taken per executor wake-up: rclpy's executor costs ~100 µs per callback, so
+# each callback drains what is already queued instead of returning to the wait set.
+_BATCH = 500
 
 
 def make_executor():
@@ -123,6 +129,7 @@ class AnalyzerNode(Node):
             excitation_frequency=p('excitation_frequency').value,
             ratio=p('ratio').value or 80.0)
         self._t0_ns = None
+        self._sim_time = self.get_parameter('use_sim_time').value
         self._gaps = 0
         self._last_js_stamp = None
         self._write_error = ''
@@ -229,25 +236,38 @@ class AnalyzerNode(Node):
         kind = self._analysis_names.get(topic.name)
         topic.sub = self.create_subscription(
             _msg_class(topic.type), topic.name,
-            lambda data, t=topic, k=kind: self._on_raw(t, k, data), qos, raw=True,
+            lambda data, info, t=topic, k=kind: self._on_raw(t, k, data, info), qos, raw=True,
             event_callbacks=SubscriptionEventCallbacks(message_lost=lost))
         topic.reliable = reliable
 
-    def _on_raw(self, topic, kind, data):
-        topic.received += 1
-        if self.writer is not None and topic.name in self._recorded:
-            self._record_message(topic, data)
-        if kind is not None:
-            self._feed(kind, deserialize_message(data, JointState))
+    def _on_raw(self, topic, kind, data, info):
+        sub = topic.sub
+        for _ in range(_BATCH):
+            topic.received += 1
+            if self.writer is not None and topic.name in self._recorded:
+                self._record_message(topic, data, info)
+            if kind is not None:
+                self._feed(kind, deserialize_message(data, JointState))
+            # drain the queue in this callback (same take call the executor makes)
+            with sub.handle:
+                nxt = sub.handle.take_message(sub.msg_type, True)
+            if nxt is None:
+                return
+            data, info = nxt
 
-    def _record_message(self, topic, data):
-        now = self.get_clock().now().nanoseconds
+    def _record_message(self, topic, data, info):
+        # the middleware's receive stamp is exact even when the executor runs late; under
+        # simulated time the node clock is the recording time base (as in rosbag2)
+        now = info.get('received_timestamp', 0) if not self._sim_time else 0
+        if not now:
+            now = self.get_clock().now().nanoseconds
         try:
             if not self.writer.has_topic(topic.name):
                 qos = [qos_dict(i.qos_profile)
                        for i in self.get_publishers_info_by_topic(topic.name)]
                 self.writer.add_topic(topic.name, topic.type, qos or None)
-            self.writer.write(topic.name, data, now)
+            self.writer.write(topic.name, data, now,
+                              info.get('source_timestamp') or now)
         except BagWriteError as exc:
             self._write_error = str(exc)
             self.get_logger().error(f'recording stopped: {exc}')
@@ -336,6 +356,16 @@ class AnalyzerNode(Node):
         self._pending.pop('sp', None)
 
     def _on_analysis_timer(self):
+        try:
+            self._publish_analysis()
+        except _rclpy.RCLError:
+            if self.context.ok():
+                raise
+            # SIGINT/SIGTERM shut the context down between the check and the publish
+
+    def _publish_analysis(self):
+        if not self.context.ok():
+            return
         t_start = time.perf_counter()
         result = self.analyzer.update()
         status = DiagnosticStatus(name='analyzer_node: analysis', hardware_id='swg_actuator')
@@ -402,7 +432,11 @@ class AnalyzerNode(Node):
         w = self.writer
         self._close_writer()
         if w is not None:
-            self.get_logger().info(f'bag closed: {self.bag_path} ({w.message_count} messages)')
+            text = f'bag closed: {self.bag_path} ({w.message_count} messages)'
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:  # after SIGINT rosout is gone; the console still wants to know
+                print(f'[analyzer_node] {text}', file=sys.stderr, flush=True)
 
 
 def main(args=None):
