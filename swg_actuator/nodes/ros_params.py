@@ -1,0 +1,133 @@
+"""Bridge from :class:`~swg_actuator.schema.ParamSpec` to ROS 2 parameters.
+
+Every schema entry becomes a declared, statically typed ROS parameter whose
+descriptor carries the description (with unit, symbol and allowed range) and a
+``FloatingPointRange``/``IntegerRange`` where ROS can express the range.  Live sets
+are checked by the schema (plus any cross-parameter rule of the node) in the on-set
+callback, which refuses with the schema's reason, and applied in the post-set
+callback, so a refused set changes nothing.
+"""
+
+from typing import Any, Callable, Dict, Iterable, Mapping, Optional
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from swg_actuator.schema import ParameterError, ParamSpec, Schema
+
+__all__ = ['descriptor', 'SchemaParameters']
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """Return the ROS descriptor of ``spec``.
+
+    ROS ranges are closed intervals with both ends given, so a range goes into the
+    descriptor only when it is exactly that (no open lower end, no ``|i| >= 1``
+    hole); the schema check in the on-set callback enforces the rest, and the
+    description always states the full rule.
+    """
+    d = ParameterDescriptor(description=spec.ros_description(), read_only=spec.read_only)
+    closed = (spec.minimum is not None and spec.maximum is not None
+              and not spec.exclusive_min and spec.nonzero_magnitude_min is None)
+    if closed and spec.kind == 'double':
+        d.floating_point_range = [FloatingPointRange(
+            from_value=float(spec.minimum), to_value=float(spec.maximum), step=0.0)]
+    elif closed and spec.kind == 'integer':
+        d.integer_range = [IntegerRange(
+            from_value=int(spec.minimum), to_value=int(spec.maximum), step=0)]
+    if spec.choices:
+        d.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    return d
+
+
+class SchemaParameters:
+    """Declare schemas on a node; validate live sets and apply accepted ones.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Node to declare on.  Overrides (``--params-file``, ``-p``) are honoured.
+    schemas : iterable of Schema
+        Parameters to declare, in order.
+    check : callable, optional
+        ``check(changes, values)`` raises :class:`ParameterError` for a set the node
+        cannot take (cross-parameter rules); ``changes`` are already schema-valid,
+        ``values`` are the current values.
+    apply : callable, optional
+        ``apply(changes)`` makes an accepted set take effect.
+
+    Raises
+    ------
+    ParameterError
+        At construction, if the start-up values (defaults plus overrides) are refused;
+        a node should exit with that message rather than run on a bad params file.
+    """
+
+    def __init__(self, node: Node, schemas: Iterable[Schema],
+                 check: Optional[Callable[[Dict[str, Any], Dict[str, Any]], None]] = None,
+                 apply: Optional[Callable[[Dict[str, Any]], None]] = None):
+        self._node = node
+        self._specs: Dict[str, ParamSpec] = {}
+        for schema in schemas:
+            for spec in schema:
+                self._specs[spec.name] = spec
+        self._check = check
+        self._apply = apply
+        self._coerce_overrides()
+        declared = node.declare_parameters('', [
+            (s.name, s.default, descriptor(s)) for s in self._specs.values()])
+        start = {p.name: p.value for p in declared}
+        self.values: Dict[str, Any] = self._validated(start, {})
+        if check is not None:
+            check(dict(self.values), dict(self.values))
+        node.add_on_set_parameters_callback(self._on_set)
+        node.add_post_set_parameters_callback(self._on_post_set)
+
+    def subset(self, schema: Schema) -> Dict[str, Any]:
+        """Return the current values of the names in ``schema``."""
+        return {n: self.values[n] for n in schema.names()}
+
+    def _coerce_overrides(self) -> None:
+        # A YAML file says `gear.ratio: 80` as readily as `80.0`; rclpy would refuse
+        # the integer for a double parameter at declaration and kill the node.  The
+        # overrides dict is the only place to intercept it before declaration.
+        overrides = getattr(self._node, '_parameter_overrides', None)
+        if not isinstance(overrides, dict):
+            return
+        for name, spec in self._specs.items():
+            p = overrides.get(name)
+            if (p is not None and spec.kind == 'double'
+                    and p.type_ == Parameter.Type.INTEGER):
+                overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))
+
+    def _validated(self, changes: Mapping[str, Any], base: Mapping[str, Any]
+                   ) -> Dict[str, Any]:
+        out = dict(base)
+        for name, value in changes.items():
+            out[name] = self._specs[name].validate(value)
+        return out
+
+    def _ours(self, params) -> Dict[str, Any]:
+        return {p.name: p.value for p in params if p.name in self._specs}
+
+    def _on_set(self, params) -> SetParametersResult:
+        changes = self._ours(params)
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            valid = self._validated(changes, {})
+            if self._check is not None:
+                self._check(valid, dict(self.values))
+        except ParameterError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _on_post_set(self, params) -> None:
+        changes = self._validated(self._ours(params), {})
+        if not changes:
+            return
+        self.values.update(changes)
+        if self._apply is not None:
+            self._apply(changes)

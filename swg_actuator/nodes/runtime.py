@@ -1,0 +1,26 @@
+"""Executor choice shared by the loop nodes.
+
+``rclpy.experimental.EventsExecutor`` would cost about a third of the CPU of
+``SingleThreadedExecutor`` at 1 kHz, but in this Jazzy rclpy (7.1.6, PyPI wheels)
+its timers do not fire (a 1 kHz timer ran 0–1 times in 1.5 s while the executor
+thread spun at 100 % CPU) and it ignores SIGINT; see docs/ros_interface.md.  The
+loop nodes therefore use ``SingleThreadedExecutor``; ``SWG_EXECUTOR=events``
+selects the EventsExecutor where it works (e.g. a newer rclpy).
+"""
+
+import os
+
+from rclpy.executors import SingleThreadedExecutor
+
+__all__ = ['make_executor']
+
+
+def make_executor():
+    """Return SingleThreadedExecutor, or the EventsExecutor if ``SWG_EXECUTOR=events``."""
+    if os.environ.get('SWG_EXECUTOR', '') == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+            return EventsExecutor()
+        except ImportError:
+            pass
+    return SingleThreadedExecutor()

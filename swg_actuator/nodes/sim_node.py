@@ -1,0 +1,415 @@
+"""sim_node: the strain-wave gear actuator integrated in real time (or in lockstep).
+
+Wiring only: the physics is :class:`~swg_actuator.model.simulator.GearSimulator`.
+
+Topics (relative names)::
+
+    pub  joint_states     sensor_msgs/JointState  [input_joint, output_joint]:
+                          position [θ_m, θ_o] rad, velocity [ω_m, ω_o] rad/s,
+                          effort [T_m applied (motor shaft), T_g (output)] N·m
+    pub  gear_torque      geometry_msgs/WrenchStamped  torque.z = T_g
+    pub  motor_torque     geometry_msgs/WrenchStamped  torque.z = T_m applied
+    pub  gear_deflection  geometry_msgs/Vector3Stamped x = θ_m/i − θ_o, y = Δe, z = side
+    pub  /diagnostics     diagnostic_msgs/DiagnosticArray
+    pub  /clock           rosgraph_msgs/Clock  (clock_mode sim only)
+    sub  joint_commands   sensor_msgs/JointState  effort of input_joint = T_m command
+    sub  load_torque      geometry_msgs/WrenchStamped  torque.z = T_l
+    sub  load_torque_plain  std_msgs/Float64  T_l
+    srv  reset            std_srvs/Trigger  gear back to its initial state
+
+Timing.  State k carries the stamp t_k = t_0 + k/rate.  In ``clock_mode: wall`` a
+timer on the node clock fires every period; the number of steps owed is computed
+from the absolute time since t_0, so late ticks are caught up (held command,
+counted as overruns) and the simulated time never drifts from the clock.  In
+``clock_mode: sim`` the same happens on the steady clock scaled by ``time_scale``,
+and sim_node publishes /clock.  With ``lockstep`` the step from t_k to t_k+1 is
+taken only once the command stamped t_k has arrived (the batch timing of
+:mod:`swg_actuator.scenario`), so results do not depend on machine load.
+"""
+
+import math
+import time
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from swg_actuator.model import parameters as gear_parameters
+from swg_actuator.model.parameters import GEAR_SCHEMA
+from swg_actuator.model.simulator import GearSimulator
+from swg_actuator.nodes import diagnostics as diag
+from swg_actuator.nodes.node_parameters import SIM_NODE_SCHEMA
+from swg_actuator.nodes.ros_params import SchemaParameters
+from swg_actuator.nodes.runtime import make_executor
+from swg_actuator.schema import ParameterError
+
+__all__ = ['SimNode', 'main']
+
+_SIDES = {-1: 'negative flank', 0: 'in backlash gap', 1: 'positive flank'}
+# Reliable and shallow: lockstep cannot afford a lost message, and a 1 kHz state
+# is worthless a few periods later.
+_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _stamp(ns: int) -> Time:
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class SimNode(Node):
+    """ROS wiring around one :class:`GearSimulator` (see module docstring)."""
+
+    def __init__(self):
+        super().__init__('sim_node')
+        self.params = SchemaParameters(self, (GEAR_SCHEMA, SIM_NODE_SCHEMA),
+                                       check=self._check, apply=self._apply)
+        v = self.params.values
+        self.sim = GearSimulator(self.params.subset(GEAR_SCHEMA))
+        self.rate = v['rate']
+        self.dt = 1.0 / self.rate
+        self.sim_clock = v['clock_mode'] == 'sim'
+        self.lockstep = v['lockstep']
+        self._apply_runtime(v)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+        # Loop book-keeping: k steps taken since t_0; counters for diagnostics.
+        self.k = 0
+        self.t0_ns = 0 if self.sim_clock else self.get_clock().now().nanoseconds
+        self.command = 0.0
+        self.command_ns = None          # steady time of the last accepted command
+        self.timed_out = True           # no command yet: torque 0
+        self.load = 0.0
+        self.answered = False           # lockstep: command for state k is here
+        self.waiting_since = time.monotonic()
+        self.counts = dict(overruns=0, slips=0, rejected_commands=0, rejected_load=0,
+                           stale_commands=0, resent_states=0, resets=0)
+        self.latency_ns = 0
+        self._window = (time.monotonic(), 0, 0.0)   # wall, k, substeps at window start
+        self._max_late_ns = 0
+        self._last_level = None
+
+        self._build_messages(v['input_joint'], v['output_joint'])
+        self.js_pub = self.create_publisher(JointState, 'joint_states', _QOS)
+        self.gear_pub = self.create_publisher(WrenchStamped, 'gear_torque', _QOS)
+        self.motor_pub = self.create_publisher(WrenchStamped, 'motor_torque', _QOS)
+        self.defl_pub = self.create_publisher(Vector3Stamped, 'gear_deflection', _QOS)
+        self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
+        self.clock_pub = (self.create_publisher(ClockMsg, '/clock', _QOS)
+                          if self.sim_clock else None)
+        self.create_subscription(JointState, 'joint_commands', self._on_command, _QOS)
+        self.create_subscription(WrenchStamped, 'load_torque',
+                                 lambda m: self._on_load(m.wrench.torque.z), _QOS)
+        self.create_subscription(Float64, 'load_torque_plain',
+                                 lambda m: self._on_load(m.data), _QOS)
+        self.create_service(Trigger, 'reset', self._on_reset)
+
+        self.tick_timer = None
+        self._start_ticks()
+        self.create_timer(min(self.command_timeout / 4.0, 0.05), self._on_watchdog,
+                          clock=self.steady)
+        self.diag_timer = self.create_timer(1.0 / v['diagnostics_rate'], self._publish_diag,
+                                            clock=self.steady)
+        self._publish_state()
+        self.get_logger().info(
+            f'{self.rate:g} Hz, clock_mode {v["clock_mode"]}'
+            + (', lockstep' if self.lockstep else '')
+            + f', gear.ratio {self.sim.ratio:g}, backlash {v["gear.backlash"]:.4g} rad')
+
+    # -- parameters ---------------------------------------------------------------------
+    def _check(self, changes, values):
+        gear = {n: x for n, x in changes.items() if n in GEAR_SCHEMA}
+        if gear:
+            gear_parameters.validate(gear, base={n: values[n] for n in GEAR_SCHEMA.names()})
+        merged = dict(values, **changes)
+        if merged['lockstep'] and merged['clock_mode'] != 'sim':
+            raise ParameterError('lockstep = True refused: needs clock_mode sim '
+                                 '(sim_node must own the clock to wait for commands)')
+        if merged['time_scale'] == 0.0 and not merged['lockstep']:
+            raise ParameterError('time_scale = 0.0 refused: "as fast as possible" needs '
+                                 'lockstep (else nothing paces the loop)')
+
+    def _apply(self, changes):
+        gear = {n: x for n, x in changes.items() if n in GEAR_SCHEMA}
+        if gear:
+            self.sim.set_parameters(gear)
+            self.get_logger().info('gear parameters changed: ' + ', '.join(
+                f'{n}={x}' for n, x in gear.items()))
+        self._apply_runtime(self.params.values)
+        if 'time_scale' in changes and self.tick_timer is not None:
+            self._start_ticks()
+        if 'diagnostics_rate' in changes:
+            self.diag_timer.timer_period_ns = int(1e9 / changes['diagnostics_rate'])
+
+    def _apply_runtime(self, v):
+        self.time_scale = v['time_scale']
+        self.command_timeout = v['command_timeout']
+        self.max_command = v['max_motor_command']
+        self.max_load = v['max_load_torque']
+        self.max_behind = max(1, int(v['max_catch_up'] * self.rate))
+
+    # -- time ---------------------------------------------------------------------------
+    def _start_ticks(self):
+        # Re-based on every (re)start, so a time_scale change keeps the simulated
+        # time continuous.
+        if self.tick_timer is not None:
+            self.destroy_timer(self.tick_timer)
+            self.tick_timer = None
+        self.base = (time.monotonic_ns(), self.k)
+        if self.sim_clock:
+            if self.time_scale > 0.0:
+                self.tick_timer = self.create_timer(self.dt / self.time_scale, self._on_tick,
+                                                    clock=Clock(clock_type=ClockType.STEADY_TIME))
+        else:
+            self.tick_timer = self.create_timer(self.dt, self._on_tick)
+
+    def _target_step(self) -> int:
+        """Return the step index the clock says we should be at."""
+        if self.sim_clock:
+            base_ns, base_k = self.base
+            return base_k + int((time.monotonic_ns() - base_ns) * 1e-9 * self.time_scale
+                                * self.rate)
+        return int((self.get_clock().now().nanoseconds - self.t0_ns) * 1e-9 * self.rate)
+
+    def _state_ns(self, k: int) -> int:
+        return self.t0_ns + round(k * 1e9 / self.rate)
+
+    # -- loop ---------------------------------------------------------------------------
+    def _on_tick(self):
+        target = self._target_step()
+        behind = target - self.k
+        if behind <= 0:
+            return
+        if self.lockstep:
+            if self.answered:
+                if behind > self.max_behind:   # stalled controller: do not race afterwards
+                    self.base = (time.monotonic_ns(), self.k)
+                    self.counts['slips'] += 1
+                self._step_and_publish(1)
+            return
+        if behind > self.max_behind:
+            # Too far behind (debugger, suspended process): jump the clock instead of
+            # integrating a burst the controller never saw.
+            self.counts['slips'] += 1
+            if self.sim_clock:
+                self.base = (time.monotonic_ns(), self.k)
+            else:
+                self.t0_ns += round((behind - 1) * 1e9 / self.rate)
+            behind = 1
+        self.counts['overruns'] += behind - 1
+        self._step_and_publish(behind)
+
+    def _step_and_publish(self, steps: int):
+        torque = 0.0 if self.timed_out else self.command
+        for _ in range(steps):
+            self.sim.step(torque, self.load, self.dt)
+        self.k += steps
+        self.answered = False
+        self.waiting_since = time.monotonic()
+        if not self.sim_clock:
+            late = self.get_clock().now().nanoseconds - self._state_ns(self.k)
+            self._max_late_ns = max(self._max_late_ns, late)
+        self._publish_state()
+
+    def _build_messages(self, input_joint, output_joint):
+        # Messages are built once and refilled: allocation is a visible share of
+        # the per-period cost at 1 kHz.
+        self.js = JointState(name=[input_joint, output_joint])
+        self.gear_msg = WrenchStamped()
+        self.gear_msg.header.frame_id = output_joint
+        self.motor_msg = WrenchStamped()
+        self.motor_msg.header.frame_id = input_joint
+        self.defl_msg = Vector3Stamped()
+        self.defl_msg.header.frame_id = output_joint
+        self.clock_msg = ClockMsg()
+        self.input_joint = input_joint
+
+    def _publish_state(self):
+        sim = self.sim
+        stamp = _stamp(self._state_ns(self.k))
+        if self.clock_pub is not None:
+            self.clock_msg.clock = stamp
+            self.clock_pub.publish(self.clock_msg)
+        tm, tg = sim.applied_motor_torque, sim.gear_torque
+        js = self.js
+        js.header.stamp = stamp
+        js.position = [sim.motor_angle, sim.output_angle]
+        js.velocity = [sim.motor_velocity, sim.output_velocity]
+        js.effort = [tm, tg]
+        self.js_pub.publish(js)
+        self.gear_msg.header.stamp = stamp
+        self.gear_msg.wrench.torque.z = tg
+        self.gear_pub.publish(self.gear_msg)
+        self.motor_msg.header.stamp = stamp
+        self.motor_msg.wrench.torque.z = tm
+        self.motor_pub.publish(self.motor_msg)
+        _, de, side = sim.deflection()
+        d = self.defl_msg
+        d.header.stamp = stamp
+        d.vector.x = sim.motor_angle / sim.ratio - sim.output_angle
+        d.vector.y = de
+        d.vector.z = float(side)
+        self.defl_pub.publish(d)
+
+    # -- inputs -------------------------------------------------------------------------
+    def _on_command(self, msg: JointState):
+        names = list(msg.name)
+        if names:
+            idx = names.index(self.input_joint) if self.input_joint in names else -1
+        else:
+            idx = 0   # an unnamed single-joint command is taken as the motor's
+        if idx < 0 or idx >= len(msg.effort) or not math.isfinite(msg.effort[idx]) \
+                or abs(msg.effort[idx]) > self.max_command:
+            # Never integrated: a NaN would poison the state for good.
+            self.counts['rejected_commands'] += 1
+            return
+        stamp_ns = _ns(msg.header.stamp)
+        if self.lockstep:
+            if stamp_ns != self._state_ns(self.k):
+                self.counts['stale_commands'] += 1
+                return
+            if self.answered:
+                self.counts['stale_commands'] += 1   # a second answer to the same state
+                return
+        self.command = float(msg.effort[idx])
+        self.command_ns = time.monotonic_ns()
+        if stamp_ns:
+            self.latency_ns = self.get_clock().now().nanoseconds - stamp_ns
+        if self.timed_out:
+            self.timed_out = False
+            self.get_logger().info('motor commands received: control resumed')
+            self._publish_diag()
+        if self.lockstep:
+            self.answered = True
+            if self.time_scale == 0.0:
+                self._step_and_publish(1)
+
+    def _on_load(self, value: float):
+        if not math.isfinite(value) or abs(value) > self.max_load:
+            self.counts['rejected_load'] += 1
+            return
+        self.load = float(value)
+
+    def _on_reset(self, request, response):
+        self.sim.reset()
+        self.counts['resets'] += 1
+        response.success = True
+        response.message = f'gear reset to its initial state at t = {self.k * self.dt:.6f} s'
+        self.get_logger().info(response.message)
+        return response
+
+    # -- supervision --------------------------------------------------------------------
+    def _on_watchdog(self):
+        now = time.monotonic_ns()
+        if self.lockstep:
+            # A controller that joined late (or a lost sample) never saw state k:
+            # send it again rather than wait forever.
+            if not self.answered and time.monotonic() - self.waiting_since > self.command_timeout:
+                self.counts['resent_states'] += 1
+                self.waiting_since = time.monotonic()
+                self._publish_state()
+                self._check_level()
+            return
+        age_ok = (self.command_ns is not None
+                  and (now - self.command_ns) * 1e-9 <= self.command_timeout)
+        if not age_ok and not self.timed_out:
+            self.timed_out = True
+            self.get_logger().warn(f'no motor command for {self.command_timeout:g} s: '
+                                   'motor torque 0 until commands return')
+        self._check_level()
+
+    def _check_level(self):
+        level = self._command_status().level
+        if level != self._last_level:
+            self._publish_diag()
+
+    def _command_status(self):
+        age = (float('inf') if self.command_ns is None
+               else (time.monotonic_ns() - self.command_ns) * 1e-9)
+        values = {'command_age_s': age, 'motor_command_Nm': self.command,
+                  'applied_motor_torque_Nm': self.sim.applied_motor_torque,
+                  'load_torque_Nm': self.load, 'command_timeout_s': self.command_timeout,
+                  'loop_latency_ms': self.latency_ns * 1e-6}
+        for key in ('rejected_commands', 'rejected_load', 'stale_commands', 'resent_states'):
+            values[key] = self.counts[key]
+        if self.lockstep:
+            waiting = not self.answered and (time.monotonic() - self.waiting_since
+                                             > self.command_timeout)
+            level = diag.WARN if waiting else diag.OK
+            msg = (f'lockstep: waiting for the command of t = {self.k * self.dt:.6f} s'
+                   if waiting else 'lockstep: commands arriving')
+        elif self.timed_out:
+            level = diag.WARN
+            msg = ('no motor command yet: torque 0' if self.command_ns is None
+                   else f'command timeout ({age:.3f} s old): motor torque 0')
+        else:
+            level, msg = diag.OK, 'commands arriving'
+        return diag.status('sim_node: command', level, msg, values)
+
+    def _publish_diag(self):
+        wall, k0, sub0 = self._window
+        now = time.monotonic()
+        steps = self.k - k0
+        substeps = self.sim.stats[0]
+        span = max(now - wall, 1e-9)
+        self._window = (now, self.k, substeps)
+        loop = {'rate_nominal_hz': self.rate, 'rate_achieved_hz': steps / span,
+                'real_time_factor': steps * self.dt / span, 'sim_time_s': self.k * self.dt,
+                'overruns': self.counts['overruns'], 'slips': self.counts['slips'],
+                'max_lateness_ms': self._max_late_ns * 1e-6,
+                'substeps_per_step': (substeps - sub0) / steps if steps else 0.0,
+                'contact_events': int(self.sim.stats[1]),
+                'unlocated_events': int(self.sim.stats[2]), 'resets': self.counts['resets']}
+        self._max_late_ns = 0
+        loop_level = diag.WARN if self.counts['slips'] else diag.OK
+        loop_msg = (f'{loop["rate_achieved_hz"]:.1f} Hz, RTF {loop["real_time_factor"]:.3f}'
+                    + (f', {self.counts["slips"]} slips' if self.counts['slips'] else ''))
+        _, de, side = self.sim.deflection()
+        gear = {'contact': _SIDES[int(side)], 'contact_side': int(side),
+                'elastic_deflection_rad': de, 'gear_torque_Nm': self.sim.gear_torque,
+                'temperature_C': self.params.values['temperature'],
+                'lubricant': self.params.values['lubricant']}
+        command = self._command_status()
+        self._last_level = command.level
+        statuses = [diag.status('sim_node: loop', loop_level, loop_msg, loop), command,
+                    diag.status('sim_node: gear', diag.OK, _SIDES[int(side)], gear)]
+        self.diag_pub.publish(diag.diagnostic_array(_stamp(self._state_ns(self.k)), statuses))
+
+
+def main(args=None):
+    """Run sim_node until SIGINT or shutdown."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = SimNode()
+        executor = make_executor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterError, InvalidParameterValueException) as exc:
+        # A bad params file must stop the node with the reason, not run on defaults.
+        print(f'sim_node: refused start-up parameters: {exc}', flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
