@@ -192,9 +192,11 @@ def zero_crossing_flattening(t, y, fit, window_fraction=0.02):
     Around every crossing time :math:`t_z` of the fitted fundamental
     (:math:`\omega t_z + \varphi_1 = n\pi`) a straight line is fitted to the samples with
     :math:`|t-t_z| \le w`, :math:`w` = ``window_fraction`` · period. Its slope :math:`s_n`
-    is compared with the fundamental's own slope :math:`(-1)^n A_1\omega` there:
+    is compared with the slope :math:`\hat s_n` of the same line fit applied to the
+    fundamental alone at the same sample times (≈ :math:`(-1)^n A_1\omega`; fitting both
+    the same way removes the chord-vs-tangent bias of the window):
 
-    .. math:: F = 1 - \frac{1}{M}\sum_n \frac{s_n}{(-1)^n A_1 \omega}
+    .. math:: F = 1 - \frac{1}{M}\sum_n \frac{s_n}{\hat s_n}
 
     A backlash dead zone holds the transmitted torque at zero while the teeth cross the
     gap, which is exactly a flat segment through zero; harmonics alone (THD) do not say
@@ -227,8 +229,9 @@ def zero_crossing_flattening(t, y, fit, window_fraction=0.02):
         sel = np.abs(t - tz) <= half
         if np.count_nonzero(sel) < 3:
             continue
-        slope = np.polyfit(t[sel] - tz, y[sel], 1)[0]
-        ratios.append(slope / ((-1.0) ** n * fit.amplitude * w))
+        tt = t[sel] - tz
+        fundamental = fit.amplitude * np.sin(w * t[sel] + fit.phase)
+        ratios.append(np.polyfit(tt, y[sel], 1)[0] / np.polyfit(tt, fundamental, 1)[0])
     if not ratios:
         return float('nan')
     return float(1.0 - np.mean(ratios))
