@@ -266,7 +266,7 @@ def rhs_auto(x, p, t_in, t_load):
 
 @njit(cache=True, error_model='numpy')
 def mesh_torque(x, p):
-    """Transmitted gear torque T_g (N·m at the output) of state ``x``."""
+    """Return the transmitted gear torque T_g (N·m at the output) of state ``x``."""
     ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
     side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
     return _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, 0.0, 0.0)[5]
@@ -274,7 +274,7 @@ def mesh_torque(x, p):
 
 @njit(cache=True, error_model='numpy')
 def deflection(x, p):
-    """(Δ, Δe, side): relative angle, elastic deflection (rad) and contact side."""
+    """Return (Δ, Δe, side): relative angle and elastic deflection in rad, contact flank."""
     te, _ = _transmission_error(x[X_TI], x[X_WI], p)
     delta = x[X_TI] - x[X_TO] - te
     beta = p[P_BETA]
@@ -350,7 +350,7 @@ def _substeps(wi, p, h):
 
 @njit(cache=True, error_model='numpy')
 def substeps_for(x, p, h):
-    """Number of RK4 substeps :func:`advance` uses for a period ``h`` from state ``x``.
+    """Return the number of RK4 substeps :func:`advance` takes for a period ``h`` from ``x``.
 
     n = ⌈h·max(ω/SUBSTEP_CFL, (ω + λ)/STABILITY_CFL)⌉ with the rate bounds
     ω, λ of :func:`derive`; ω grows by the wave-generator frequency 2|i·ω_i|

@@ -166,7 +166,7 @@ def regime(x, p):
 
 
 def mesh_torque(x, p):
-    """Transmitted torque T_g (N·m) by the max/min form of the contact law (no regimes)."""
+    """Return T_g (N·m) by the max/min form of the contact law (no regimes involved)."""
     delta, ddelta = _kinematics(x, p)
     beta = p[P_BETA]
     if abs(delta) <= beta:
@@ -342,7 +342,7 @@ def _start_regime(x, p, t_in, t_load):
 
 def simulate_reference(values: Optional[Mapping[str, Any]], scenario, state=None,
                        method: str = METHOD, rtol: float = RTOL, atol: float = ATOL):
-    """Reference counterpart of :func:`swg_actuator.scenario.simulate`.
+    """Run ``scenario`` like :func:`swg_actuator.scenario.simulate`, to reference accuracy.
 
     Same timing as the batch kernel: for k = 0 … n, at t_k = k·dt read the
     setpoint and (closed loop) feed the state at t_k to the controller; the
