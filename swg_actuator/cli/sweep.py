@@ -243,6 +243,8 @@ def _bode(variants, test, freqs, out, args) -> Optional[str]:
 def main(argv: Optional[List[str]] = None) -> int:
     """Entry point; returns the exit status (0 ok, 2 bad input)."""
     argv = sys.argv[1:] if argv is None else argv
+    from swg_actuator.study.runner import single_thread_blas
+    single_thread_blas()  # see its docstring: BLAS threads only slow the per-run fits
     try:
         args = build_parser().parse_args(argv)
         out = args.out

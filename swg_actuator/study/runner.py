@@ -24,7 +24,7 @@ from swg_actuator.study.variants import Variant
 #: Below this many variants the default is to run in-process (see run_variants).
 _AUTO_PARALLEL = 16
 
-__all__ = ['SweepResult', 'run_variants', 'test_for', 'format_value']
+__all__ = ['SweepResult', 'run_variants', 'test_for', 'format_value', 'single_thread_blas']
 
 
 def test_for(variant: Variant, test: TestCondition) -> TestCondition:
@@ -36,6 +36,44 @@ def test_for(variant: Variant, test: TestCondition) -> TestCondition:
         kw['controller'] = ctrl
     kw.update(variant.test)
     return test.with_overrides(**kw) if kw else test
+
+
+def single_thread_blas() -> bool:
+    """Limit the already-loaded OpenBLAS of this process to one thread.
+
+    Why: the pool already runs one simulation per core; the least-squares
+    fits of the analysis (a few thousand rows, ≤ 21 columns) gain nothing
+    from BLAS threads, and N processes × N BLAS threads on N cores made a
+    sweep 2–3× slower (measured).  ``OPENBLAS_NUM_THREADS`` only works before
+    numpy is imported, so this calls ``*openblas_set_num_threads*`` of every
+    loaded OpenBLAS through ctypes (Linux: found via /proc/self/maps).
+
+    Returns
+    -------
+    bool
+        True if at least one OpenBLAS was limited.
+    """
+    import ctypes
+    done = False
+    try:
+        with open('/proc/self/maps') as fh:
+            libs = {line.split()[-1] for line in fh
+                    if 'openblas' in line.lower() and '.so' in line}
+    except OSError:
+        return False
+    for path in libs:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for sym in ('scipy_openblas_set_num_threads64_', 'scipy_openblas_set_num_threads',
+                    'openblas_set_num_threads64_', 'openblas_set_num_threads'):
+            fn = getattr(lib, sym, None)
+            if fn is not None:
+                fn(1)
+                done = True
+                break
+    return done
 
 
 def _run_chunk(items):
@@ -213,7 +251,8 @@ def run_variants(variants: Sequence[Variant], test: TestCondition,
         used = 1
     else:
         if executor is None:
-            own = executor = ProcessPoolExecutor(max_workers=min(nw, n))
+            own = executor = ProcessPoolExecutor(max_workers=min(nw, n),
+                                                 initializer=single_thread_blas)
             used = min(nw, n)
         size = chunksize or max(1, min(50, math.ceil(n / (4 * max(nw, 1)))))
         chunks = [items[k:k + size] for k in range(0, n, size)]
