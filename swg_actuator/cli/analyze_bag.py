@@ -212,8 +212,9 @@ def _print_analysis(result, out):
         print(f'  {name:<{width}}  {val}', file=out)
 
 
-def run(args, out=sys.stdout):
+def run(args, out=None):
     """Execute the tool for parsed ``args``; returns the JSON-ready report dict."""
+    out = sys.stdout if out is None else out
     reader = BagReader(args.bag)
     print(f'bag {reader.path}: {reader.message_count} messages, '
           f'{reader.duration_s:.3f} s', file=out)

@@ -1,0 +1,130 @@
+"""analyzer_node as a real process over real DDS: zero-loss recording, online lag, clean close."""
+
+import json
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import rclpy
+from rclpy.node import Node
+import yaml
+
+from diagnostic_msgs.msg import DiagnosticArray
+from std_msgs.msg import Float64
+from swg_actuator.bag.reader import BagReader
+from swg_actuator.cli.analyze_bag import main as analyze_bag
+
+ROOT = Path(__file__).resolve().parents[1]
+LAG_DEG = 23.0
+GEAR_LAG_DEG = 1.5
+
+
+@pytest.fixture(scope='module')
+def ros_env():
+    """Isolated DDS domain per test session (derived from the pid), localhost discovery."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(1 + os.getpid() % 100),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONPATH=str(ROOT),
+               PYTHONUNBUFFERED='1')
+    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    rclpy.init()
+    yield env
+    rclpy.try_shutdown()
+
+
+def _stop(proc, sig=signal.SIGINT, timeout=20):
+    if proc.poll() is None:
+        proc.send_signal(sig)
+        try:
+            proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
+
+
+def test_records_without_loss_publishes_lag_and_closes_on_sigint(ros_env, tmp_path):
+    bag = tmp_path / 'run'
+    node = subprocess.Popen(
+        [sys.executable, '-m', 'swg_actuator.nodes.analyzer_node', '--ros-args',
+         '-p', f'bag_path:={bag}', '-p', 'window_periods:=4.0', '-p', 'publish_rate:=4.0'],
+        env=ros_env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    pub = None
+    probe = Node('analyzer_test_probe')
+    lags, diags = [], []
+    probe.create_subscription(Float64, 'analysis/phase_lag', lambda m: lags.append(m.data), 10)
+    probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    try:
+        # the publisher itself waits until analyzer_node's subscriptions match (graph)
+        pub = subprocess.Popen(
+            [sys.executable, str(ROOT / 'test' / 'synthetic_publisher.py'),
+             '--duration', '4', '--frequency', '2.5', '--lag-deg', str(LAG_DEG),
+             '--gear-lag-deg', str(GEAR_LAG_DEG), '--wait', '30'],
+            env=ros_env, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        while pub.poll() is None and time.monotonic() < deadline:
+            rclpy.spin_once(probe, timeout_sec=0.1)
+        out = pub.communicate(timeout=5)[0].strip().splitlines()[-1]
+        published = json.loads(out)
+        assert published['joint_states'] == 4000, out
+        # the last online figures, after the stream ended
+        end = time.monotonic() + 3
+        while time.monotonic() < end:
+            rclpy.spin_once(probe, timeout_sec=0.1)
+    finally:
+        if pub is not None and pub.poll() is None:
+            pub.kill()
+        rc = _stop(node)
+        probe.destroy_node()
+    log = node.stdout.read()
+    assert rc == 0, log
+    assert 'Traceback' not in log
+    assert lags, log
+    assert lags[-1] == pytest.approx(LAG_DEG, abs=0.2)          # deg, online
+    rec = next(s for s in diags[-1].status if s.name.endswith('recorder'))
+    assert rec.level == b'\x00', rec.message
+    # metadata.yaml complete after SIGINT, counts equal what was published: zero loss
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in info['topics_with_message_count']}
+    assert counts['/joint_states'] == published['joint_states']
+    assert counts['/setpoint'] == published['setpoint']
+    r = BagReader(bag)
+    assert r.topics['/joint_states'].count == published['joint_states']
+    assert r.topics['/analysis/phase_lag'].count >= 1
+    # offline analysis of the same bag agrees with the online figure
+    assert analyze_bag([str(bag), '--json', str(tmp_path / 'a.json')]) == 0
+    s = json.loads((tmp_path / 'a.json').read_text())['analysis']['sine']
+    assert s['phase_lag_deg'] == pytest.approx(LAG_DEG, abs=0.2)
+    assert s['phase_lag_deg'] == pytest.approx(lags[-1], abs=0.2)
+    assert s['gear_lag_deg'] == pytest.approx(GEAR_LAG_DEG, abs=0.2)
+
+
+def test_unwritable_bag_path_reports_error_and_keeps_analysing(ros_env, tmp_path):
+    blocker = tmp_path / 'file'
+    blocker.write_text('')
+    node = subprocess.Popen(
+        [sys.executable, '-m', 'swg_actuator.nodes.analyzer_node', '--ros-args',
+         '-p', f'bag_path:={blocker}/bag', '-p', 'publish_rate:=5.0'],
+        env=ros_env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    probe = Node('analyzer_test_probe2')
+    diags = []
+    probe.create_subscription(DiagnosticArray, '/diagnostics', diags.append, 10)
+    try:
+        deadline = time.monotonic() + 30
+        while not diags and time.monotonic() < deadline:
+            rclpy.spin_once(probe, timeout_sec=0.1)
+    finally:
+        rc = _stop(node, signal.SIGTERM)
+        probe.destroy_node()
+    assert diags, node.stdout.read()
+    rec = next(s for s in diags[-1].status if s.name.endswith('recorder'))
+    ana = next(s for s in diags[-1].status if s.name.endswith('analysis'))
+    assert rec.level == b'\x02'
+    assert rec.message.startswith('not recording: cannot create bag')
+    assert ana.message == 'waiting for setpoint and joint_states'   # analysis still runs
+    assert rc == 0
