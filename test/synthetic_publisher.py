@@ -48,7 +48,9 @@ def main(argv=None):
     args, ros_args = p.parse_known_args(argv)
     rclpy.init(args=ros_args)
     node = Node('synthetic_loop')
-    qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    # 5 s of history: a reliable keep_last writer silently overwrites samples a busy
+    # reader has not acknowledged yet, so the depth must cover the reader's worst lag
+    qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
     pub_sp = node.create_publisher(JointState, 'setpoint', qos)
     pub_js = node.create_publisher(JointState, 'joint_states', qos)
     deadline = time.monotonic() + args.wait
