@@ -8,7 +8,7 @@ from swg_actuator.analysis.step import find_steps, step_metrics
 
 
 def second_order(t, zeta, wn):
-    """Unit step of ωn²/(s² + 2ζωn s + ωn²), 0 < ζ < 1."""
+    """Return the unit step of ωn²/(s² + 2ζωn s + ωn²), 0 < ζ < 1."""
     wd = wn * np.sqrt(1 - zeta ** 2)
     phi = np.arccos(zeta)
     return 1 - np.exp(-zeta * wn * t) / np.sqrt(1 - zeta ** 2) * np.sin(wd * t + phi)
