@@ -18,7 +18,8 @@ Rows:
    rtol 1e-11).  Real-time factor RTF = simulated s / wall s.
 2. Sweep: 1000 parameter variants (damping × backlash × stiffness) of a 2 s
    closed-loop sine through :func:`swg_actuator.scenario.simulate_many` on 2
-   worker processes; wall time includes starting the pool.
+   worker processes (its default pool when the machine has 2 cores); wall
+   time includes starting the pool and loading the numba cache in it.
 3. Start-up: a fresh interpreter until its first ``GearSimulator.step`` has
    returned (what sim_node pays), and until the first ``simulate`` row
    (batch tools), with the warm numba cache and with an empty one
@@ -135,8 +136,14 @@ def sweep(n_variants, duration, workers=2):
     sc = Scenario(duration=duration, dt=1e-3, record_every=10,
                   setpoint={'waveform': 'sine', 'amplitude': 0.05, 'frequency': 2.0})
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        out = simulate_many(variants, sc, executor=pool)
+    if workers == os.cpu_count():
+        # The default path: simulate_many's own process pool over all cores,
+        # chunks of 8 (an explicit executor gets chunksize 1 from
+        # simulate_many, one IPC round trip per variant).
+        out = simulate_many(variants, sc)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            out = simulate_many(variants, sc, executor=pool)
     wall = time.perf_counter() - t0
     assert len(out) == n_variants and all(np.isfinite(tr.data).all() for tr in out)
     return {'variants': n_variants, 'duration': duration, 'wall': wall,

@@ -96,3 +96,25 @@ def test_reference_is_converged():
     assert a.stats['events'] == b.stats['events']
     assert np.abs(a.output_angle - b.output_angle).max() <= 1e-10
     assert np.abs(a.motor_angle - b.motor_angle).max() <= 1e-10 * 80.0
+
+
+def test_open_loop_held_torque_run_matches_kernel():
+    # Held motor torque through backlash impacts: samples from t_eval across
+    # event restarts equal the kernel's state at the same instants.
+    values = preset('article_nominal', **{'gear.mesh_damping': 20.0})
+    p = to_vector(values)
+    beta = p[dyn.P_BETA]
+    x0 = np.array([-beta, 0.0, 0.0, 0.0, 0.0])     # teeth on the − flank, torque pushes +
+    tm = 2.0
+    times = np.arange(1, 101) * 1e-3
+    x_end, samples, events = ref.integrate_held(x0, p, tm * p[dyn.P_RATIO], 0.0, times[-1],
+                                                t_eval=times)
+    assert events >= 2                            # crosses the gap, hits the + flank
+    x = x0.copy()
+    stats = np.zeros(3)
+    for k, t in enumerate(times):
+        dyn.advance(x, p, tm, 0.0, 1e-3, stats)
+        # 1e-9 rad on the angles, 1e-6 rad/s on the speeds (which reach 9 rad/s).
+        np.testing.assert_array_less(np.abs(x[:4] - samples[k, :4]),
+                                     np.array([1e-9, 1e-6, 1e-9, 1e-6]), err_msg=str(t))
+    np.testing.assert_array_equal(samples[-1], x_end)

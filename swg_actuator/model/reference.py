@@ -37,10 +37,11 @@ dΔ/dt = 0                         hysteresis branch (only with T_h > 0)
 
 All events are terminal: the integration stops on the surface, the new
 regime is classified and the solver restarts.  The new regime is read at a
-probe point a few picoseconds further along the old regime's vector field
-(the located state itself sits on the surface, on either side by round-off),
-and each surface is then watched only for crossings *away* from the side the
-probe is on, so the surface just crossed cannot fire again at the restart.
+probe point 10 ps further along the old regime's vector field (one Heun
+step; the located state itself sits on the surface, on either side by
+round-off), and each surface is then watched only for crossings *away* from
+the side the probe is on, so the surface just crossed cannot fire again at
+the restart.
 
 Closed loop.  :func:`simulate_reference` reproduces
 :func:`swg_actuator.scenario.simulate` period by period: at t_k the
@@ -289,31 +290,33 @@ def integrate_held(x0, p, t_in, t_load, duration, t_eval=None, method=METHOD,
         Number of regime switches located.
     """
     x = np.array(x0, dtype=float)
-    reg = _start_regime(x, p, t_in, t_load)
+    reg, dirs = _probe(x, p, regime(x, p), t_in, t_load)
     t = 0.0
     want = None if t_eval is None else np.asarray(t_eval, dtype=float)
     samples = None if want is None else np.empty((len(want), N_STATE))
     events = 0
     while True:
-        # Watch each surface only for crossings away from the side the state
-        # starts on (decided at the probe point after a switch).
-        probe = x + _PROBE * rhs(x, p, reg, t_in, t_load)
-        dirs = [-math.copysign(1.0, v) if v != 0.0 else 0.0 for v in surfaces(probe, p, reg)]
         evs = [_event(j, d) for j, d in enumerate(dirs)]
         seg_eval = None
         if want is not None:
             inside = (want >= t) & (want <= duration)
-            seg_eval = want[inside] if inside.any() else None
+            seg_eval = want[inside]
+            # The end time goes last, so the final state is always returned.
+            if not len(seg_eval) or seg_eval[-1] < duration:
+                seg_eval = np.append(seg_eval, duration)
         sol = solve_ivp(rhs_wrapper, (t, duration), x, method=method, rtol=rtol, atol=atol,
                         events=evs, args=(p, reg, t_in, t_load), t_eval=seg_eval)
         if not sol.success:
             raise RuntimeError(f'reference integration failed at t = {t}: {sol.message}')
-        if seg_eval is not None:
-            n = sol.y.shape[1]
-            idx = np.nonzero(inside)[0][:n]
-            samples[idx] = sol.y.T[:n]
+        y = sol.y
+        if want is not None:
+            # Only the t_eval points before a terminal event are returned.
+            y = np.asarray(sol.y, dtype=float).reshape(N_STATE, -1)
+            idx = np.nonzero(inside)[0]
+            n = min(y.shape[1], len(idx))
+            samples[idx[:n]] = y[:, :n].T
         if sol.status != 1:
-            return sol.y[:, -1].copy(), samples, events
+            return y[:, -1].copy(), samples, events
         # The earliest of the fired events ends this regime.
         fired = [(te[0], j) for j, te in enumerate(sol.t_events) if len(te)]
         t_e, j = min(fired)
@@ -323,8 +326,7 @@ def integrate_held(x0, p, t_in, t_load, duration, t_eval=None, method=METHOD,
         if events > max_events:
             raise RuntimeError(f'more than {max_events} regime switches (chattering?)')
         old = reg
-        probe = x + _PROBE * rhs(x, p, old, t_in, t_load)
-        reg = regime(probe, p)
+        reg, dirs = _probe(x, p, old, t_in, t_load)
         if reg[0] == 0 and old[0] != 0:
             x[X_Z] = 0.0      # the hysteresis memory is lost when the teeth separate
 
@@ -334,10 +336,27 @@ def rhs_wrapper(t, y, p, reg, t_in, t_load):
     return rhs(y, p, reg, t_in, t_load)
 
 
-def _start_regime(x, p, t_in, t_load):
-    """Regime an integration starting at ``x`` enters (probe with the regime of x itself)."""
-    reg = regime(x, p)
-    return regime(x + _PROBE * rhs(x, p, reg, t_in, t_load), p)
+def _probe(x, p, reg, t_in, t_load):
+    """Regime the trajectory enters from ``x`` and the event directions to watch.
+
+    The state is moved a little along the vector field of ``reg`` (one Heun
+    step, second order, so a start at rest still moves by its acceleration);
+    the regime at the probe point is the one entered.  Each surface is then
+    watched only for crossings away from its sign at the probe
+    (direction = −sign).  If a surface is still exactly zero at the probe
+    (grazing, or a start at rest on a surface) the probe distance grows,
+    from 1e-11 s to at most 1e-7 s.
+    """
+    tau = _PROBE
+    while True:
+        f0 = rhs(x, p, reg, t_in, t_load)
+        f1 = rhs(x + tau * f0, p, reg, t_in, t_load)
+        xp = x + 0.5 * tau * (f0 + f1)
+        new = regime(xp, p)
+        values = surfaces(xp, p, new)
+        if all(v != 0.0 for v in values) or tau >= 1e-7:
+            return new, [-math.copysign(1.0, v) if v != 0.0 else 0.0 for v in values]
+        tau *= 100.0
 
 
 def simulate_reference(values: Optional[Mapping[str, Any]], scenario, state=None,
