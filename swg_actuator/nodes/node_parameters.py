@@ -57,6 +57,10 @@ SIM_NODE_SCHEMA = Schema('sim_node runtime', (
     ParamSpec('diagnostics_rate', 2.0, 'Hz',
               'Rate of /diagnostics (plus one message at every level change)',
               minimum=0.1, maximum=100.0),
+    ParamSpec('thread_priority', 50, '1',
+              'SCHED_FIFO priority of the loop thread (as ros2_control\'s controller '
+              'manager uses); 0 = normal scheduling; if not permitted the node warns and '
+              'runs with normal scheduling', minimum=0, maximum=99, read_only=True),
 ) + _JOINT_NAMES)
 
 CONTROLLER_NODE_SCHEMA = Schema('controller_node runtime', (
@@ -74,6 +78,10 @@ CONTROLLER_NODE_SCHEMA = Schema('controller_node runtime', (
               'commanding and diagnostics WARN', minimum=0.001, maximum=60.0),
     ParamSpec('diagnostics_rate', 2.0, 'Hz', 'Rate of /diagnostics',
               minimum=0.1, maximum=100.0),
+    ParamSpec('thread_priority', 50, '1',
+              'SCHED_FIFO priority of the loop thread (as ros2_control\'s controller '
+              'manager uses); 0 = normal scheduling; if not permitted the node warns and '
+              'runs with normal scheduling', minimum=0, maximum=99, read_only=True),
 ) + _JOINT_NAMES)
 
 SETPOINT_NODE_SCHEMA = Schema('setpoint_node runtime', (

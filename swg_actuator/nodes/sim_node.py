@@ -17,17 +17,21 @@ Topics (relative names)::
     sub  load_torque_plain  std_msgs/Float64  T_l
     srv  reset            std_srvs/Trigger  gear back to its initial state
 
-Timing.  State k carries the stamp t_k = t_0 + k/rate.  In ``clock_mode: wall`` a
-timer on the node clock fires every period; the number of steps owed is computed
-from the absolute time since t_0, so late ticks are caught up (held command,
-counted as overruns) and the simulated time never drifts from the clock.  In
-``clock_mode: sim`` the same happens on the steady clock scaled by ``time_scale``,
-and sim_node publishes /clock.  With ``lockstep`` the step from t_k to t_k+1 is
-taken only once the command stamped t_k has arrived (the batch timing of
-:mod:`swg_actuator.scenario`), so results do not depend on machine load.
+Timing.  State k carries the stamp t_k = t_0 + k/rate.  The loop runs in its own
+thread (see :mod:`swg_actuator.nodes.polling` for why not in the executor): it
+sleeps to the absolute deadline of step k+1, takes the newest motor command,
+integrates and publishes.  The number of steps owed is computed from the time since
+t_0, so a late wake-up is caught up (held command, counted as overruns) and the
+simulated time never drifts.  ``clock_mode: sim`` paces the same way on the steady
+clock scaled by ``time_scale`` and publishes /clock.  With ``lockstep`` the step
+from t_k to t_k+1 is taken only once the command stamped t_k has arrived (the batch
+timing of :mod:`swg_actuator.scenario`), so results do not depend on machine load.
+With ``use_sim_time`` in ``clock_mode: wall`` a timer on the node clock drives the
+loop instead, so an external /clock sets the pace.
 """
 
 import math
+import threading
 import time
 
 import rclpy
@@ -49,6 +53,8 @@ from swg_actuator.model.parameters import GEAR_SCHEMA
 from swg_actuator.model.simulator import GearSimulator
 from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import SIM_NODE_SCHEMA
+from swg_actuator.nodes.polling import (PolledSubscription, precise_sleep_until,
+                                        reduce_timer_slack, set_realtime_priority)
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import make_executor
 from swg_actuator.schema import ParameterError
@@ -78,18 +84,22 @@ class SimNode(Node):
                                        check=self._check, apply=self._apply)
         v = self.params.values
         self.sim = GearSimulator(self.params.subset(GEAR_SCHEMA))
+        # The loop thread steps the gear while parameter sets and resets arrive on
+        # the executor thread.
+        self.lock = threading.Lock()
         self.rate = v['rate']
         self.dt = 1.0 / self.rate
         self.sim_clock = v['clock_mode'] == 'sim'
         self.lockstep = v['lockstep']
         self._apply_runtime(v)
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
 
-        # Loop book-keeping: k steps taken since t_0; counters for diagnostics.
+        # Loop book-keeping: k steps taken since t_0 (stamps), m_0 the steady time of
+        # t_0 (deadlines); counters for diagnostics.
         self.k = 0
         self.t0_ns = 0 if self.sim_clock else self.get_clock().now().nanoseconds
+        self.base = (time.monotonic_ns(), 0)
         self.command = 0.0
-        self.command_ns = None          # steady time of the last accepted command
+        self.command_ns = None          # steady time the last accepted command was taken
         self.timed_out = True           # no command yet: torque 0
         self.load = 0.0
         self.answered = False           # lockstep: command for state k is here
@@ -109,24 +119,42 @@ class SimNode(Node):
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', _QOS)
                           if self.sim_clock else None)
-        self.create_subscription(JointState, 'joint_commands', self._on_command, _QOS)
+        self.commands = PolledSubscription(self, JointState, 'joint_commands', _QOS)
         self.create_subscription(WrenchStamped, 'load_torque',
                                  lambda m: self._on_load(m.wrench.torque.z), _QOS)
         self.create_subscription(Float64, 'load_torque_plain',
                                  lambda m: self._on_load(m.data), _QOS)
         self.create_service(Trigger, 'reset', self._on_reset)
-
-        self.tick_timer = None
-        self._start_ticks()
-        self.create_timer(min(self.command_timeout / 4.0, 0.05), self._on_watchdog,
-                          clock=self.steady)
         self.diag_timer = self.create_timer(1.0 / v['diagnostics_rate'], self._publish_diag,
-                                            clock=self.steady)
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+        self._running = True
+        self._thread = None
+        self.tick_timer = None
+        external_clock = self.get_parameter('use_sim_time').value and not self.sim_clock
+        # Load the compiled kernels now (first calls take ~0.1–1 s each), not in
+        # the first periods, which would otherwise all be overruns.
+        GearSimulator(self.sim.values).step(0.0, 0.0, self.dt)
         self._publish_state()
+        if not self.sim_clock:
+            self.t0_ns = self.get_clock().now().nanoseconds
+        self.base = (time.monotonic_ns(), 0)
+        if external_clock:
+            self.tick_timer = self.create_timer(self.dt, self._on_tick)
+        else:
+            self._thread = threading.Thread(target=self._run, name='sim_loop', daemon=True)
+            self._thread.start()
         self.get_logger().info(
             f'{self.rate:g} Hz, clock_mode {v["clock_mode"]}'
             + (', lockstep' if self.lockstep else '')
+            + (', driven by /clock' if external_clock else '')
             + f', gear.ratio {self.sim.ratio:g}, backlash {v["gear.backlash"]:.4g} rad')
+
+    def stop(self):
+        """Stop the loop thread (call before destroying the node)."""
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(2.0)
 
     # -- parameters ---------------------------------------------------------------------
     def _check(self, changes, values):
@@ -144,12 +172,13 @@ class SimNode(Node):
     def _apply(self, changes):
         gear = {n: x for n, x in changes.items() if n in GEAR_SCHEMA}
         if gear:
-            self.sim.set_parameters(gear)
+            with self.lock:
+                self.sim.set_parameters(gear)
             self.get_logger().info('gear parameters changed: ' + ', '.join(
                 f'{n}={x}' for n, x in gear.items()))
         self._apply_runtime(self.params.values)
-        if 'time_scale' in changes and self.tick_timer is not None:
-            self._start_ticks()
+        if 'time_scale' in changes:
+            self.base = (time.monotonic_ns(), self.k)   # keep simulated time continuous
         if 'diagnostics_rate' in changes:
             self.diag_timer.timer_period_ns = int(1e9 / changes['diagnostics_rate'])
 
@@ -161,67 +190,113 @@ class SimNode(Node):
         self.max_behind = max(1, int(v['max_catch_up'] * self.rate))
 
     # -- time ---------------------------------------------------------------------------
-    def _start_ticks(self):
-        # Re-based on every (re)start, so a time_scale change keeps the simulated
-        # time continuous.
-        if self.tick_timer is not None:
-            self.destroy_timer(self.tick_timer)
-            self.tick_timer = None
-        self.base = (time.monotonic_ns(), self.k)
-        if self.sim_clock:
-            if self.time_scale > 0.0:
-                self.tick_timer = self.create_timer(self.dt / self.time_scale, self._on_tick,
-                                                    clock=Clock(clock_type=ClockType.STEADY_TIME))
-        else:
-            self.tick_timer = self.create_timer(self.dt, self._on_tick)
+    def _deadline_ns(self, k: int) -> int:
+        """Return the steady time at which step ``k`` is due."""
+        base_ns, base_k = self.base
+        scale = self.time_scale if self.sim_clock else 1.0
+        return base_ns + round((k - base_k) * 1e9 / (self.rate * scale))
 
     def _target_step(self) -> int:
         """Return the step index the clock says we should be at."""
-        if self.sim_clock:
-            base_ns, base_k = self.base
-            return base_k + int((time.monotonic_ns() - base_ns) * 1e-9 * self.time_scale
-                                * self.rate)
-        return int((self.get_clock().now().nanoseconds - self.t0_ns) * 1e-9 * self.rate)
+        if self.tick_timer is not None:
+            return int((self.get_clock().now().nanoseconds - self.t0_ns) * 1e-9 * self.rate)
+        base_ns, base_k = self.base
+        scale = self.time_scale if self.sim_clock else 1.0
+        return base_k + int((time.monotonic_ns() - base_ns) * 1e-9 * scale * self.rate)
 
     def _state_ns(self, k: int) -> int:
         return self.t0_ns + round(k * 1e9 / self.rate)
 
     # -- loop ---------------------------------------------------------------------------
-    def _on_tick(self):
-        target = self._target_step()
-        behind = target - self.k
+    def _run(self):
+        reduce_timer_slack()
+        why = set_realtime_priority(self.params.values['thread_priority'])
+        if why:
+            self.get_logger().warn(why)
+        while self._running and rclpy.ok(context=self.context):
+            try:
+                if self.lockstep:
+                    self._lockstep_once()
+                else:
+                    self._realtime_once()
+            except Exception as exc:  # noqa: BLE001 - report, never die silently
+                if self._running and rclpy.ok(context=self.context):
+                    self.get_logger().error(f'loop stopped: {exc!r}')
+                    raise
+                return   # shutting down: the context went away under a publish
+
+    def _realtime_once(self):
+        late = precise_sleep_until(self._deadline_ns(self.k + 1))
+        self._max_late_ns = max(self._max_late_ns, late)
+        self._take_commands()
+        self._supervise()
+        behind = self._target_step() - self.k
         if behind <= 0:
             return
-        if self.lockstep:
-            if self.answered:
-                if behind > self.max_behind:   # stalled controller: do not race afterwards
-                    self.base = (time.monotonic_ns(), self.k)
-                    self.counts['slips'] += 1
-                self._step_and_publish(1)
+        if behind > self.max_behind:
+            # Too far behind (debugger, suspended process): move the time base
+            # instead of integrating a burst the controller never saw.
+            self.counts['slips'] += 1
+            self.base = (time.monotonic_ns() - (self._deadline_ns(1) - self._deadline_ns(0)),
+                         self.k)
+            if not self.sim_clock:
+                self.t0_ns += round((behind - 1) * 1e9 / self.rate)
+            behind = 1
+        self.counts['overruns'] += behind - 1
+        self._step_and_publish(behind)
+
+    def _lockstep_once(self):
+        if not self.answered:
+            waited = time.monotonic() - self.waiting_since
+            if waited > self.command_timeout:
+                # A controller that joined late (or a lost sample) never saw state k:
+                # send it again rather than wait forever.
+                self.counts['resent_states'] += 1
+                self.waiting_since = time.monotonic()
+                self._publish_state()
+                self._check_level()
+                return
+            if self.commands.wait(min(self.command_timeout - waited, 0.05) + 1e-4):
+                self._take_commands()
+            if not self.answered:
+                self._check_level()
+                return
+        if self.time_scale > 0.0:
+            precise_sleep_until(self._deadline_ns(self.k + 1))
+            if self._target_step() - self.k > self.max_behind:
+                self.base = (time.monotonic_ns(), self.k)   # stalled: do not race after
+                self.counts['slips'] += 1
+        self._step_and_publish(1)
+        self._check_level()
+
+    def _on_tick(self):
+        """Advance on the node clock (use_sim_time with an external /clock)."""
+        self._take_commands()
+        self._supervise()
+        behind = self._target_step() - self.k
+        if behind <= 0:
             return
         if behind > self.max_behind:
-            # Too far behind (debugger, suspended process): jump the clock instead of
-            # integrating a burst the controller never saw.
             self.counts['slips'] += 1
-            if self.sim_clock:
-                self.base = (time.monotonic_ns(), self.k)
-            else:
-                self.t0_ns += round((behind - 1) * 1e9 / self.rate)
+            self.t0_ns += round((behind - 1) * 1e9 / self.rate)
             behind = 1
         self.counts['overruns'] += behind - 1
         self._step_and_publish(behind)
 
     def _step_and_publish(self, steps: int):
         torque = 0.0 if self.timed_out else self.command
-        for _ in range(steps):
-            self.sim.step(torque, self.load, self.dt)
-        self.k += steps
-        self.answered = False
-        self.waiting_since = time.monotonic()
-        if not self.sim_clock:
-            late = self.get_clock().now().nanoseconds - self._state_ns(self.k)
-            self._max_late_ns = max(self._max_late_ns, late)
-        self._publish_state()
+        with self.lock:
+            # A catch-up burst still publishes every state on joint_states, so
+            # consumers (analysis, bags) see uniform 1/rate sampling; the torque and
+            # deflection topics carry the newest state only.
+            for i in range(steps):
+                self.sim.step(torque, self.load, self.dt)
+                self.k += 1
+                if i < steps - 1:
+                    self._publish_joint_states(_stamp(self._state_ns(self.k)))
+            self.answered = False
+            self.waiting_since = time.monotonic()
+            self._publish_state()
 
     def _build_messages(self, input_joint, output_joint):
         # Messages are built once and refilled: allocation is a visible share of
@@ -242,13 +317,7 @@ class SimNode(Node):
         if self.clock_pub is not None:
             self.clock_msg.clock = stamp
             self.clock_pub.publish(self.clock_msg)
-        tm, tg = sim.applied_motor_torque, sim.gear_torque
-        js = self.js
-        js.header.stamp = stamp
-        js.position = [sim.motor_angle, sim.output_angle]
-        js.velocity = [sim.motor_velocity, sim.output_velocity]
-        js.effort = [tm, tg]
-        self.js_pub.publish(js)
+        tm, tg, theta_m, theta_o = self._publish_joint_states(stamp)
         self.gear_msg.header.stamp = stamp
         self.gear_msg.wrench.torque.z = tg
         self.gear_pub.publish(self.gear_msg)
@@ -258,14 +327,30 @@ class SimNode(Node):
         _, de, side = sim.deflection()
         d = self.defl_msg
         d.header.stamp = stamp
-        d.vector.x = sim.motor_angle / sim.ratio - sim.output_angle
+        d.vector.x = theta_m / sim.ratio - theta_o
         d.vector.y = de
         d.vector.z = float(side)
         self.defl_pub.publish(d)
 
+    def _publish_joint_states(self, stamp):
+        sim = self.sim
+        tm, tg = sim.applied_motor_torque, sim.gear_torque
+        theta_m, theta_o = sim.motor_angle, sim.output_angle
+        js = self.js
+        js.header.stamp = stamp
+        js.position = [theta_m, theta_o]
+        js.velocity = [sim.motor_velocity, sim.output_velocity]
+        js.effort = [tm, tg]
+        self.js_pub.publish(js)
+        return tm, tg, theta_m, theta_o
+
     # -- inputs -------------------------------------------------------------------------
-    def _on_command(self, msg: JointState):
-        names = list(msg.name)
+    def _take_commands(self):
+        for msg, info in self.commands.take_all():
+            self._on_command(msg, info)
+
+    def _on_command(self, msg: JointState, info):
+        names = msg.name
         if names:
             idx = names.index(self.input_joint) if self.input_joint in names else -1
         else:
@@ -277,24 +362,18 @@ class SimNode(Node):
             return
         stamp_ns = _ns(msg.header.stamp)
         if self.lockstep:
-            if stamp_ns != self._state_ns(self.k):
-                self.counts['stale_commands'] += 1
+            if stamp_ns != self._state_ns(self.k) or self.answered:
+                self.counts['stale_commands'] += 1   # old, or a second answer to state k
                 return
-            if self.answered:
-                self.counts['stale_commands'] += 1   # a second answer to the same state
-                return
+            self.answered = True
         self.command = float(msg.effort[idx])
         self.command_ns = time.monotonic_ns()
-        if stamp_ns:
-            self.latency_ns = self.get_clock().now().nanoseconds - stamp_ns
+        if stamp_ns and not self.sim_clock:
+            self.latency_ns = info['received_timestamp'] - stamp_ns
         if self.timed_out:
             self.timed_out = False
             self.get_logger().info('motor commands received: control resumed')
             self._publish_diag()
-        if self.lockstep:
-            self.answered = True
-            if self.time_scale == 0.0:
-                self._step_and_publish(1)
 
     def _on_load(self, value: float):
         if not math.isfinite(value) or abs(value) > self.max_load:
@@ -303,7 +382,8 @@ class SimNode(Node):
         self.load = float(value)
 
     def _on_reset(self, request, response):
-        self.sim.reset()
+        with self.lock:
+            self.sim.reset()
         self.counts['resets'] += 1
         response.success = True
         response.message = f'gear reset to its initial state at t = {self.k * self.dt:.6f} s'
@@ -311,29 +391,25 @@ class SimNode(Node):
         return response
 
     # -- supervision --------------------------------------------------------------------
-    def _on_watchdog(self):
-        now = time.monotonic_ns()
-        if self.lockstep:
-            # A controller that joined late (or a lost sample) never saw state k:
-            # send it again rather than wait forever.
-            if not self.answered and time.monotonic() - self.waiting_since > self.command_timeout:
-                self.counts['resent_states'] += 1
-                self.waiting_since = time.monotonic()
-                self._publish_state()
-                self._check_level()
-            return
+    def _supervise(self):
         age_ok = (self.command_ns is not None
-                  and (now - self.command_ns) * 1e-9 <= self.command_timeout)
+                  and (time.monotonic_ns() - self.command_ns) * 1e-9 <= self.command_timeout)
         if not age_ok and not self.timed_out:
             self.timed_out = True
             self.get_logger().warn(f'no motor command for {self.command_timeout:g} s: '
                                    'motor torque 0 until commands return')
-        self._check_level()
+            self._publish_diag()
 
     def _check_level(self):
-        level = self._command_status().level
-        if level != self._last_level:
+        if self._command_level() != self._last_level:
             self._publish_diag()
+
+    def _command_level(self):
+        if self.lockstep:
+            waiting = not self.answered and (time.monotonic() - self.waiting_since
+                                             > self.command_timeout)
+            return diag.WARN if waiting else diag.OK
+        return diag.WARN if self.timed_out else diag.OK
 
     def _command_status(self):
         age = (float('inf') if self.command_ns is None
@@ -344,29 +420,27 @@ class SimNode(Node):
                   'loop_latency_ms': self.latency_ns * 1e-6}
         for key in ('rejected_commands', 'rejected_load', 'stale_commands', 'resent_states'):
             values[key] = self.counts[key]
+        level = self._command_level()
         if self.lockstep:
-            waiting = not self.answered and (time.monotonic() - self.waiting_since
-                                             > self.command_timeout)
-            level = diag.WARN if waiting else diag.OK
             msg = (f'lockstep: waiting for the command of t = {self.k * self.dt:.6f} s'
-                   if waiting else 'lockstep: commands arriving')
+                   if level != diag.OK else 'lockstep: commands arriving')
         elif self.timed_out:
-            level = diag.WARN
             msg = ('no motor command yet: torque 0' if self.command_ns is None
                    else f'command timeout ({age:.3f} s old): motor torque 0')
         else:
-            level, msg = diag.OK, 'commands arriving'
+            msg = 'commands arriving'
         return diag.status('sim_node: command', level, msg, values)
 
     def _publish_diag(self):
         wall, k0, sub0 = self._window
         now = time.monotonic()
-        steps = self.k - k0
+        k = self.k
+        steps = k - k0
         substeps = self.sim.stats[0]
         span = max(now - wall, 1e-9)
-        self._window = (now, self.k, substeps)
+        self._window = (now, k, substeps)
         loop = {'rate_nominal_hz': self.rate, 'rate_achieved_hz': steps / span,
-                'real_time_factor': steps * self.dt / span, 'sim_time_s': self.k * self.dt,
+                'real_time_factor': steps * self.dt / span, 'sim_time_s': k * self.dt,
                 'overruns': self.counts['overruns'], 'slips': self.counts['slips'],
                 'max_lateness_ms': self._max_late_ns * 1e-6,
                 'substeps_per_step': (substeps - sub0) / steps if steps else 0.0,
@@ -385,7 +459,7 @@ class SimNode(Node):
         self._last_level = command.level
         statuses = [diag.status('sim_node: loop', loop_level, loop_msg, loop), command,
                     diag.status('sim_node: gear', diag.OK, _SIDES[int(side)], gear)]
-        self.diag_pub.publish(diag.diagnostic_array(_stamp(self._state_ns(self.k)), statuses))
+        self.diag_pub.publish(diag.diagnostic_array(_stamp(self._state_ns(k)), statuses))
 
 
 def main(args=None):
@@ -406,6 +480,7 @@ def main(args=None):
         code = 2
     finally:
         if node is not None:
+            node.stop()
             node.destroy_node()
         rclpy.try_shutdown()
     return code

@@ -1,0 +1,260 @@
+"""controller_node: cascaded position/velocity servo controller closing the loop over DDS.
+
+Wiring only: the law is :func:`swg_actuator.control.law.controller_update`, the
+same compiled function the batch runs of :mod:`swg_actuator.scenario` use.
+
+Topics (relative names)::
+
+    sub  joint_states    sensor_msgs/JointState  (from sim_node or real hardware)
+    sub  setpoint        sensor_msgs/JointState  [output_joint]: θ_ref, ω_ref
+    pub  joint_commands  sensor_msgs/JointState  [input_joint]: effort = T_m (N·m);
+                         header.stamp = stamp of the joint_states message answered
+    pub  /diagnostics    diagnostic_msgs/DiagnosticArray
+
+With ``trigger: joint_states`` (default) every state is answered by exactly one
+command, computed as soon as it arrives (dt = 1/rate), which is what sim_node's
+lockstep mode waits for; a state that arrives twice (sim_node re-sends a state
+nobody answered) gets the same command again without advancing the law.  With
+``setpoint_source: internal`` the setpoint is evaluated from the ``setpoint.*``
+parameters at the answered state's time since the first state, so a lockstep run
+is a pure function of its parameters, bit for bit.
+"""
+
+import math
+import threading
+import time
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from sensor_msgs.msg import JointState
+
+from swg_actuator.control import law
+from swg_actuator.control.parameters import (CONTROLLER_SCHEMA, gains_vector,
+                                             SETPOINT_SCHEMA, setpoint_vector)
+from swg_actuator.control.signals import signal_value
+from swg_actuator.nodes import diagnostics as diag
+from swg_actuator.nodes.node_parameters import (CONTROLLER_NODE_SCHEMA,
+                                                CONTROLLER_SETPOINT_SCHEMA)
+from swg_actuator.nodes.polling import (PolledSubscription, reduce_timer_slack,
+                                        set_realtime_priority)
+from swg_actuator.nodes.runtime import make_executor
+from swg_actuator.nodes.ros_params import SchemaParameters
+from swg_actuator.schema import ParameterError
+
+__all__ = ['ControllerNode', 'main']
+
+_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _ns(stamp) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+class ControllerNode(Node):
+    """ROS wiring around the cascaded controller law (see module docstring)."""
+
+    def __init__(self):
+        super().__init__('controller_node')
+        self.params = SchemaParameters(
+            self, (CONTROLLER_SCHEMA, CONTROLLER_NODE_SCHEMA, CONTROLLER_SETPOINT_SCHEMA),
+            apply=self._apply)
+        v = self.params.values
+        self.input_joint, self.output_joint = v['input_joint'], v['output_joint']
+        self.internal_setpoint = v['setpoint_source'] == 'internal'
+        # With use_sim_time (sim_node owns the clock, maybe in lockstep) every state
+        # gets its answer; in real time only the newest of a burst does.
+        self.answer_every_state = bool(self.get_parameter('use_sim_time').value)
+        self.law_state = law.new_controller_state()
+        self._load_gains()
+        self.state = None            # (stamp_ns, θ_m, ω_m, θ_o, ω_o, steady_ns)
+        self.setpoint = None         # (θ_ref, ω_ref) from the topic
+        self.hold = None             # position held until the first setpoint arrives
+        self.first_ns = None
+        self.last = (None, 0.0)      # (stamp answered, command) for repeated states
+        self.updates = 0
+        self.rejected_states = 0
+        self.error = 0.0
+        self._index = ((), 0, 1)
+
+        self.cmd = JointState(name=[self.input_joint])
+        self.cmd_pub = self.create_publisher(JointState, 'joint_commands', _QOS)
+        self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
+        # Read by the control thread directly (see swg_actuator.nodes.polling).
+        self.states = PolledSubscription(self, JointState, 'joint_states', _QOS)
+        self.setpoints = PolledSubscription(self, JointState, 'setpoint', _QOS)
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.lock = threading.Lock()    # law state vs. live gain changes
+        self._running = True
+        self._thread = None
+        self.timer = None
+        if v['trigger'] == 'timer':
+            self.timer = self.create_timer(self.dt, self._on_timer)
+        else:
+            self._thread = threading.Thread(target=self._run, name='control', daemon=True)
+            self._thread.start()
+        self.diag_timer = self.create_timer(1.0 / v['diagnostics_rate'], self._publish_diag,
+                                            clock=self.steady)
+        self.get_logger().info(
+            f'{v["rate"]:g} Hz, trigger {v["trigger"]}, setpoint {v["setpoint_source"]}, '
+            f'feedback {v["feedback"]}, gear_ratio {v["gear_ratio"]:g}')
+
+    def stop(self):
+        """Stop the control thread (call before destroying the node)."""
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(2.0)
+
+    # -- parameters ---------------------------------------------------------------------
+    def _load_gains(self):
+        v = self.params.values
+        self.gains = gains_vector(self.params.subset(CONTROLLER_SCHEMA))
+        self.dt = 1.0 / v['rate']
+        sp = {n.split('.', 1)[1]: v[n] for n in CONTROLLER_SETPOINT_SCHEMA.names()}
+        self.signal = setpoint_vector(SETPOINT_SCHEMA.validate(sp))
+
+    def _apply(self, changes):
+        with self.lock:
+            self._load_gains()
+        if 'rate' in changes and self.timer is not None:
+            self.timer.timer_period_ns = int(1e9 * self.dt)
+        if 'diagnostics_rate' in changes:
+            self.diag_timer.timer_period_ns = int(1e9 / changes['diagnostics_rate'])
+
+    # -- inputs -------------------------------------------------------------------------
+    def _run(self):
+        reduce_timer_slack()
+        why = set_realtime_priority(self.params.values['thread_priority'])
+        if why:
+            self.get_logger().warn(why)
+        while self._running and rclpy.ok(context=self.context):
+            if not self.states.wait(0.1):
+                continue
+            self._take_setpoints()
+            queued = self.states.take_all()
+            if not self.answer_every_state:
+                # Behind (a burst of states): answer the newest, older ones are
+                # already history for the actuator.
+                queued = queued[-1:]
+            for msg, _ in queued:
+                s = self._parse_state(msg)
+                if s is not None:
+                    self._answer(s)
+
+    def _on_timer(self):
+        self._take_setpoints()
+        for msg, _ in self.states.take_all():
+            s = self._parse_state(msg)
+            if s is not None:
+                self.state = s
+        s = self.state
+        age = None if s is None else (time.monotonic_ns() - s[5]) * 1e-9
+        if age is not None and age <= self.params.values['state_timeout']:
+            self._answer(s)
+        # else: no command, so the actuator's own timeout takes it to zero torque
+
+    def _parse_state(self, msg: JointState):
+        names = tuple(msg.name)
+        if names != self._index[0]:
+            ii = names.index(self.input_joint) if self.input_joint in names else 0
+            io = names.index(self.output_joint) if self.output_joint in names else 1
+            self._index = (names, ii, io)
+        _, ii, io = self._index
+        try:
+            s = (_ns(msg.header.stamp), msg.position[ii], msg.velocity[ii],
+                 msg.position[io], msg.velocity[io], time.monotonic_ns())
+        except IndexError:
+            self.rejected_states += 1
+            return None
+        if not all(math.isfinite(x) for x in s[1:5]):
+            self.rejected_states += 1
+            return None
+        self.state = s
+        return s
+
+    def _take_setpoints(self):
+        for msg, _ in self.setpoints.take_all():
+            names = list(msg.name)
+            i = names.index(self.output_joint) if self.output_joint in names else 0
+            if len(msg.position) <= i or not math.isfinite(msg.position[i]):
+                continue
+            w = msg.velocity[i] if len(msg.velocity) > i else 0.0
+            self.setpoint = (msg.position[i], w if math.isfinite(w) else 0.0)
+
+    # -- control ------------------------------------------------------------------------
+    def _answer(self, s):
+        stamp_ns = s[0]
+        if stamp_ns == self.last[0]:
+            self._publish(stamp_ns, self.last[1])   # a re-sent state: same answer
+            return
+        fb, fb_vel = law.feedback(self.gains, s[1], s[2], s[3], s[4])
+        if self.first_ns is None:
+            self.first_ns = stamp_ns
+            self.hold = fb
+        if self.internal_setpoint:
+            ref, ref_vel = signal_value(self.signal, (stamp_ns - self.first_ns) * 1e-9)
+        elif self.setpoint is not None:
+            ref, ref_vel = self.setpoint
+        else:
+            ref, ref_vel = self.hold, 0.0        # hold still until a setpoint arrives
+        with self.lock:
+            command = law.controller_update(self.law_state, self.gains, ref, ref_vel,
+                                            fb, fb_vel, self.dt)
+        self.error = ref - fb
+        self.updates += 1
+        self.last = (stamp_ns, command)
+        self._publish(stamp_ns, command)
+
+    def _publish(self, stamp_ns, command):
+        self.cmd.header.stamp.sec = stamp_ns // 1_000_000_000
+        self.cmd.header.stamp.nanosec = stamp_ns % 1_000_000_000
+        self.cmd.effort = [command]
+        self.cmd_pub.publish(self.cmd)
+
+    def _publish_diag(self):
+        s = self.state
+        age = float('inf') if s is None else (time.monotonic_ns() - s[5]) * 1e-9
+        values = {'updates': self.updates, 'state_age_s': age,
+                  'motor_command_Nm': self.last[1], 'tracking_error_rad': self.error,
+                  'integrator_Nm': float(self.law_state[law.C_I]),
+                  'rejected_states': self.rejected_states,
+                  'setpoint_source': self.params.values['setpoint_source']}
+        if s is None or age > self.params.values['state_timeout']:
+            level, msg = diag.WARN, 'no joint_states: not commanding'
+        elif not self.internal_setpoint and self.setpoint is None:
+            level, msg = diag.WARN, 'no setpoint yet: holding position'
+        else:
+            level, msg = diag.OK, f'tracking error {self.error:.3g} rad'
+        st = diag.status('controller_node: control', level, msg, values)
+        self.diag_pub.publish(diag.diagnostic_array(self.get_clock().now().to_msg(), [st]))
+
+
+def main(args=None):
+    """Run controller_node until SIGINT or shutdown."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = ControllerNode()
+        executor = make_executor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterError, InvalidParameterValueException) as exc:
+        print(f'controller_node: refused start-up parameters: {exc}', flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

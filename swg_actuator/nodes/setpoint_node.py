@@ -1,0 +1,114 @@
+"""setpoint_node: publish the output-position setpoint θ_ref(t), ω_ref(t).
+
+Wiring only: the waveforms are :func:`swg_actuator.control.signals.signal_value`.
+
+Topics::
+
+    pub  setpoint      sensor_msgs/JointState  [output_joint]: position θ_ref (rad),
+                       velocity ω_ref (rad/s), stamped with the node clock
+    pub  /diagnostics  diagnostic_msgs/DiagnosticArray
+
+Time t of the waveform: with ``use_sim_time`` it is the ROS time itself (a
+simulation owned by sim_node starts at 0, as the batch runs do); otherwise it is
+the time since the node's first publication.  Nothing is published while a
+simulated clock has not started (ROS time 0).
+"""
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from sensor_msgs.msg import JointState
+
+from swg_actuator.control.parameters import SETPOINT_SCHEMA, setpoint_vector
+from swg_actuator.control.signals import signal_value
+from swg_actuator.nodes import diagnostics as diag
+from swg_actuator.nodes.node_parameters import SETPOINT_NODE_SCHEMA
+from swg_actuator.nodes.runtime import make_executor
+from swg_actuator.nodes.ros_params import SchemaParameters
+from swg_actuator.schema import ParameterError
+
+__all__ = ['SetpointNode', 'main']
+
+
+class SetpointNode(Node):
+    """ROS wiring around the setpoint waveforms (see module docstring)."""
+
+    def __init__(self):
+        super().__init__('setpoint_node')
+        self.params = SchemaParameters(self, (SETPOINT_SCHEMA, SETPOINT_NODE_SCHEMA),
+                                       apply=self._apply)
+        v = self.params.values
+        self.signal = setpoint_vector(self.params.subset(SETPOINT_SCHEMA))
+        self.sim_time = self.get_parameter('use_sim_time').value
+        self.t0_ns = None
+        self.count = 0
+        self.msg = JointState(name=[v['output_joint']])
+        self.pub = self.create_publisher(
+            JointState, 'setpoint', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
+        self.timer = self.create_timer(1.0 / v['rate'], self._on_timer)
+        self.create_timer(1.0, self._publish_diag, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f'{v["waveform"]}: amplitude {v["amplitude"]:g} rad, '
+                               f'frequency {v["frequency"]:g} Hz at {v["rate"]:g} Hz')
+
+    def _apply(self, changes):
+        self.signal = setpoint_vector(self.params.subset(SETPOINT_SCHEMA))
+        if 'rate' in changes:
+            self.timer.timer_period_ns = int(1e9 / changes['rate'])
+
+    def _on_timer(self):
+        now = self.get_clock().now()
+        ns = now.nanoseconds
+        if self.sim_time:
+            if ns == 0:
+                return   # /clock not started yet
+            self.t0_ns = 0
+        elif self.t0_ns is None:
+            self.t0_ns = ns
+        ref, ref_vel = signal_value(self.signal, (ns - self.t0_ns) * 1e-9)
+        m = self.msg
+        m.header.stamp = now.to_msg()
+        m.position = [ref]
+        m.velocity = [ref_vel]
+        self.pub.publish(m)
+        self.count += 1
+
+    def _publish_diag(self):
+        v = self.params.values
+        level = diag.OK if self.count else diag.WARN
+        msg = (f'{v["waveform"]} {v["amplitude"]:g} rad at {v["frequency"]:g} Hz'
+               if self.count else 'waiting for the clock')
+        st = diag.status('setpoint_node: setpoint', level, msg,
+                         {'published': self.count, 'waveform': v['waveform'],
+                          'use_sim_time': self.sim_time})
+        self.diag_pub.publish(diag.diagnostic_array(self.get_clock().now().to_msg(), [st]))
+
+
+def main(args=None):
+    """Run setpoint_node until SIGINT or shutdown."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = SetpointNode()
+        executor = make_executor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterError, InvalidParameterValueException) as exc:
+        print(f'setpoint_node: refused start-up parameters: {exc}', flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,154 @@
+"""Test harness for the ROS 2 integration tests: real node processes, an in-process probe.
+
+Every test session gets its own ``ROS_DOMAIN_ID`` (from the pid, 1..100) and
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, so parallel sessions and a developer's own
+nodes never see each other.  Nodes run as child processes
+(``python -m swg_actuator.nodes.<name> --ros-args ...``) and are always stopped
+(SIGINT, then SIGKILL).  Waiting is on the graph or on messages, with bounded
+timeouts, never on fixed sleeps.
+"""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+from rcl_interfaces.msg import Parameter as ParameterMsg
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+__all__ = ['DOMAIN_ID', 'child_env', 'NodeProcess', 'Probe', 'stamp_ns', 'level_of']
+
+DOMAIN_ID = int(os.environ.get('ROS_DOMAIN_ID') or (os.getpid() % 100) + 1)
+os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+RELIABLE = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def child_env():
+    """Return the environment of node processes (same isolated domain as the probe)."""
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def stamp_ns(stamp):
+    """Return a builtin_interfaces/Time as integer nanoseconds."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def level_of(status):
+    """Return a DiagnosticStatus level as int (the message field is one byte)."""
+    return status.level[0] if isinstance(status.level, bytes) else int(status.level)
+
+
+class NodeProcess:
+    """One node as a real child process; ``stop()`` is idempotent."""
+
+    def __init__(self, module, ros_args=(), log_dir='/tmp', name=None):
+        self.name = name or module
+        self.log_path = os.path.join(str(log_dir), f'{self.name}-{time.monotonic_ns()}.log')
+        self._log = open(self.log_path, 'w')
+        cmd = [sys.executable, '-m', f'swg_actuator.nodes.{module}', '--ros-args',
+               '--log-level', 'warn', *ros_args]
+        self.proc = subprocess.Popen(cmd, env=child_env(), stdout=self._log,
+                                     stderr=subprocess.STDOUT)
+
+    def alive(self):
+        """Return True while the process runs."""
+        return self.proc.poll() is None
+
+    def stop(self, sig=signal.SIGINT, timeout=8.0):
+        """Stop with ``sig`` (SIGKILL after ``timeout``); return the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+        self._log.close()
+        return self.proc.returncode
+
+    def log(self):
+        """Return the process output so far."""
+        with open(self.log_path) as f:
+            return f.read()
+
+
+class Probe:
+    """An in-process rclpy node (own context) to subscribe, publish and call services."""
+
+    def __init__(self, name='swg_test_probe'):
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=DOMAIN_ID)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def close(self):
+        """Destroy the node and shut the context down."""
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+    def spin_until(self, predicate, timeout, what='condition'):
+        """Spin until ``predicate()`` is true; raise AssertionError after ``timeout`` s."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_for(self, duration):
+        """Spin for ``duration`` s (used only to collect data over a span, never to wait)."""
+        end = time.monotonic() + duration
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def collect(self, msg_type, topic, extract=None, qos=RELIABLE):
+        """Subscribe ``topic`` and return the list its messages (or ``extract(msg)``) go to."""
+        out = []
+        f = extract or (lambda m: m)
+        self.node.create_subscription(msg_type, topic, lambda m: out.append(f(m)), qos)
+        return out
+
+    def wait_publishers(self, topic, n=1, timeout=20.0):
+        """Wait until ``topic`` has at least ``n`` publishers."""
+        self.spin_until(lambda: self.node.count_publishers(topic) >= n, timeout,
+                        f'{n} publisher(s) on {topic}')
+
+    def params(self, node_name):
+        """Return an AsyncParameterClient for ``node_name``, services ready."""
+        client = AsyncParameterClient(self.node, node_name)
+        self.spin_until(client.services_are_ready, 20.0, f'parameter services of {node_name}')
+        return client
+
+    def call(self, future, timeout=10.0):
+        """Spin until ``future`` is done; return its result."""
+        self.spin_until(future.done, timeout, 'a service response')
+        return future.result()
+
+    def set_params(self, client, **values):
+        """Set parameters (``a__b`` for ``a.b``) one by one; return their results."""
+        params = [Parameter(k.replace('__', '.'), value=v) for k, v in values.items()]
+        return self.call(client.set_parameters(params)).results
+
+    def get_params(self, client, names):
+        """Return the values of ``names`` as Python values."""
+        vals = self.call(client.get_parameters(list(names))).values
+        return [Parameter.from_parameter_msg(ParameterMsg(name=n, value=v)).value
+                for n, v in zip(names, vals)]
+
+
+def finite(values):
+    """Return True if every value is finite."""
+    return all(math.isfinite(v) for v in values)

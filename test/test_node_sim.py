@@ -1,0 +1,206 @@
+"""sim_node as a real process: rate, parameters, inputs, reset, params file, diagnostics."""
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+import pytest
+from rcl_interfaces.msg import ParameterType
+from ros_harness import finite, level_of, NodeProcess, Probe, stamp_ns
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from swg_actuator.model.parameters import ARCMIN
+
+
+@pytest.fixture(scope='module')
+def probe():
+    p = Probe('test_sim_probe')
+    yield p
+    p.close()
+
+
+@pytest.fixture(scope='module')
+def sim(probe, tmp_path_factory):
+    node = NodeProcess('sim_node', ['-p', 'command_timeout:=0.1'],
+                       log_dir=tmp_path_factory.mktemp('sim'))
+    try:
+        probe.wait_publishers('/joint_states')
+        yield node
+    finally:
+        node.stop()
+
+
+def _states(probe):
+    return probe.collect(JointState, '/joint_states', lambda m: (
+        stamp_ns(m.header.stamp), tuple(m.name), tuple(m.position), tuple(m.velocity),
+        tuple(m.effort)))
+
+
+def test_joint_states_at_rate_with_both_joints(probe, sim):
+    states = _states(probe)
+    probe.spin_until(lambda: len(states) > 0, 10.0, 'first joint_states')
+    # Rate from the stamps over a 2 s span, read once the probe has caught up: the
+    # probe may lag (it shares two cores), but reliable delivery keeps every state.
+    a = states[0][0] + 200_000_000
+    b = a + 2_000_000_000
+    probe.spin_until(lambda: states[-1][0] >= b, 15.0, '2 s of joint_states')
+    got = [s for s in states if a <= s[0] < b]
+    # Loose floor (70 % of 1 kHz): the machine is shared with the other tests.
+    assert len(got) >= 0.7 * 2000, f'only {len(got)} joint_states in 2 s'
+    for _, names, pos, vel, eff in got:
+        assert names == ('input_joint', 'output_joint')
+        assert len(pos) == len(vel) == len(eff) == 2
+        assert finite(pos + vel + eff)
+    # Stamps are the state times t_0 + k/rate: strictly increasing on the 1 ms grid.
+    stamps = [s[0] for s in got]
+    steps = {b - a for a, b in zip(stamps, stamps[1:])}
+    assert all(d > 0 and d % 1_000_000 == 0 for d in steps), sorted(steps)[:5]
+    assert sim.alive()
+
+
+def test_live_parameter_changes_are_validated(probe, sim):
+    client = probe.params('sim_node')
+    before = probe.get_params(client, ['gear.backlash', 'output.inertia',
+                                       'gear.stiffness', 'lubricant'])
+    refused = {
+        'gear.backlash': -1.0 * ARCMIN,       # negative backlash
+        'output.inertia': 0.0,                # zero inertia (open lower bound)
+        'gear.stiffness': float('nan'),
+        'lubricant': 'butter',
+    }
+    for name, value in refused.items():
+        (res,) = probe.set_params(client, **{name.replace('.', '__'): value})
+        assert not res.successful, name
+        assert res.reason, f'{name}: refused without a reason'
+    (res,) = probe.set_params(client, gear__stiffness='stiff')   # wrong type
+    assert not res.successful and 'type' in res.reason.lower()
+    (res,) = probe.set_params(client, gear__ratio=0.5)           # |i| < 1
+    assert not res.successful and 'gear.ratio' in res.reason
+    assert probe.get_params(client, ['gear.backlash', 'output.inertia', 'gear.stiffness',
+                                     'lubricant']) == before
+    (res,) = probe.set_params(client, gear__backlash=20 * ARCMIN)
+    assert res.successful, res.reason
+    assert probe.get_params(client, ['gear.backlash']) == [pytest.approx(20 * ARCMIN)]
+    (res,) = probe.set_params(client, gear__backlash=8 * ARCMIN)
+    assert res.successful
+    states = _states(probe)
+    probe.spin_until(lambda: len(states) > 10, 5.0, 'joint_states after refused sets')
+    assert sim.alive()
+
+
+def test_descriptors_carry_unit_and_range(probe, sim):
+    client = probe.params('sim_node')
+    d_backlash, d_inertia, d_lub = probe.call(client.describe_parameters(
+        ['gear.backlash', 'output.inertia', 'lubricant'])).descriptors
+    assert d_backlash.type == ParameterType.PARAMETER_DOUBLE
+    assert 'Unit: rad' in d_backlash.description
+    r = d_backlash.floating_point_range[0]
+    assert (r.from_value, r.to_value) == (0.0, 0.1)
+    assert not d_inertia.floating_point_range      # (0, 1e5]: not a closed ROS range
+    assert '(0, 100000]' in d_inertia.description
+    assert 'grease_a' in d_lub.additional_constraints
+
+
+def test_bad_commands_are_rejected_and_counted(probe, sim):
+    pub = probe.node.create_publisher(JointState, '/joint_commands', 10)
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
+    probe.spin_until(lambda: probe.node.count_subscribers('/joint_commands') >= 1, 10.0,
+                     'sim_node subscription')
+    for bad in (float('nan'), float('inf'), -1.0e9):
+        pub.publish(JointState(name=['input_joint'], effort=[bad]))
+    pub.publish(JointState(name=['other_joint'], effort=[1.0]))   # not ours
+
+    def rejected():
+        for arr in diags:
+            for st in arr.status:
+                if st.name == 'sim_node: command':
+                    kv = {v.key: v.value for v in st.values}
+                    if int(kv['rejected_commands']) >= 4:
+                        return True
+        return False
+    probe.spin_until(rejected, 5.0, '4 rejected commands in /diagnostics')
+    states = _states(probe)
+    probe.spin_until(lambda: len(states) > 5, 5.0, 'joint_states')
+    assert all(finite(s[2] + s[3] + s[4]) for s in states)
+    assert all(s[4][0] == 0.0 for s in states)   # never integrated: torque stays 0
+
+
+def test_open_loop_torque_then_reset(probe, sim):
+    pub = probe.node.create_publisher(JointState, '/joint_commands', 10)
+    states = _states(probe)
+    torques = probe.collect(WrenchStamped, '/motor_torque', lambda m: m.wrench.torque.z)
+    defl = probe.collect(Vector3Stamped, '/gear_deflection', lambda m: (
+        m.vector.x, m.vector.y, m.vector.z))
+    timer = probe.node.create_timer(0.005, lambda: pub.publish(
+        JointState(name=['input_joint'], effort=[0.5])))
+    probe.spin_until(lambda: states and states[-1][2][1] > 1e-3, 10.0,
+                     'output moving under 0.5 N·m')
+    assert 0.5 in torques
+    # Driven forward the teeth sit on the positive flank: Δ beyond half the backlash.
+    x, de, side = defl[-1]
+    assert side == 1.0 and x > 4 * ARCMIN and de > 0.0
+    probe.node.destroy_timer(timer)
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
+    probe.spin_until(lambda: any(st.name == 'sim_node: command' and level_of(st) == 1
+                                 for arr in diags for st in arr.status), 5.0,
+                     'command timeout after the commands stopped')
+    assert states[-1][2][1] > 1e-3
+    client = probe.node.create_client(Trigger, '/reset')
+    probe.spin_until(client.service_is_ready, 10.0, 'reset service')
+    n = len(states)
+    res = probe.call(client.call_async(Trigger.Request()))
+    assert res.success, res.message
+    # Back at the initial state, and with no command (timed out) it stays there exactly.
+    probe.spin_until(lambda: any(s[2] == (0.0, 0.0) and s[3] == (0.0, 0.0)
+                                 for s in states[n:]), 5.0, 'the initial state after reset')
+    assert sim.alive()
+
+
+def test_command_timeout_warns(probe, sim):
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
+
+    def warned():
+        return any(st.name == 'sim_node: command' and level_of(st) == 1
+                   and 'torque 0' in st.message for arr in diags for st in arr.status)
+    probe.spin_until(warned, 5.0, 'command WARN without commands')
+
+
+def test_params_file_with_nested_yaml(probe, tmp_path):
+    path = tmp_path / 'preset.yaml'
+    # The lead's generated layout: nested dicts for dotted names; integers where
+    # a double is meant must be accepted too.
+    path.write_text('sim_node:\n  ros__parameters:\n    gear:\n      ratio: 100\n'
+                    '      backlash: 0.001\n    output:\n      inertia: 0.5\n'
+                    '    temperature: -40.0\n    lubricant: grease_b\n')
+    node = NodeProcess('sim_node', ['--params-file', str(path), '-r', '__node:=sim_file'],
+                       log_dir=tmp_path)
+    try:
+        # The file addresses `sim_node`; remapped to sim_file it must not apply ...
+        client = probe.params('sim_file')
+        assert probe.get_params(client, ['gear.ratio']) == [80.0]
+    finally:
+        node.stop()
+    node = NodeProcess('sim_node', ['--params-file', str(path)], log_dir=tmp_path)
+    try:
+        client = probe.params('sim_node')
+        got = probe.get_params(client, ['gear.ratio', 'gear.backlash', 'output.inertia',
+                                        'temperature', 'lubricant'])
+        assert got == [100.0, 0.001, 0.5, -40.0, 'grease_b']
+    finally:
+        node.stop()
+
+
+def test_bad_params_file_stops_with_reason(tmp_path):
+    path = tmp_path / 'bad.yaml'
+    path.write_text('sim_node:\n  ros__parameters:\n    output:\n      inertia: -1.0\n')
+    node = NodeProcess('sim_node', ['--params-file', str(path)], log_dir=tmp_path)
+    node.proc.wait(30.0)
+    assert node.proc.returncode == 2
+    assert 'output.inertia' in node.log()
+    node.stop()
+
+
+def test_lockstep_needs_sim_clock(tmp_path):
+    node = NodeProcess('sim_node', ['-p', 'lockstep:=true'], log_dir=tmp_path)
+    node.proc.wait(30.0)
+    assert node.proc.returncode == 2 and 'clock_mode sim' in node.log()
+    node.stop()
