@@ -118,3 +118,25 @@ def test_open_loop_held_torque_run_matches_kernel():
         np.testing.assert_array_less(np.abs(x[:4] - samples[k, :4]),
                                      np.array([1e-9, 1e-6, 1e-9, 1e-6]), err_msg=str(t))
     np.testing.assert_array_equal(samples[-1], x_end)
+
+
+@pytest.mark.parametrize('name', ['article_nominal', 'article_literal'])
+def test_linear_fast_path_matches_reference_and_general_path(name):
+    # The article's model runs on dynamics._rk4_linear; it must be the same
+    # right-hand side and the same RK4 step as the general path.
+    p = to_vector(preset(name))
+    assert dyn._is_simple(p)
+    assert not dyn._is_simple(to_vector(preset('catalog_piecewise')))
+    rng = np.random.default_rng(5)
+    for x in _random_states(p, 500, rng):
+        reg = ref.regime(x, p)
+        side, mode, _, _ = dyn.classify(x, p)
+        t_in, t_load = rng.uniform(-500.0, 500.0), rng.uniform(-20.0, 20.0)
+        want = ref.rhs(x, p, reg, t_in, t_load)
+        got = dyn._rhs_linear(x[0], x[1], x[2], x[3], p, side, mode, t_in, t_load)
+        assert abs(got[0] - want[1]) <= 1e-12 * (abs(want[1]) + 1.0 / p[dyn.P_JI])
+        assert abs(got[1] - want[3]) <= 1e-12 * (abs(want[3]) + 1.0 / p[dyn.P_JO])
+        h = 2e-5
+        fast = dyn._rk4_linear(x[0], x[1], x[2], x[3], x[4], p, side, mode, t_in, t_load, h)
+        general = dyn._rk4(x[0], x[1], x[2], x[3], x[4], p, side, mode, 0, 0, t_in, t_load, h)
+        np.testing.assert_allclose(fast, general, rtol=1e-13, atol=1e-15)

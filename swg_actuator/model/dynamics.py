@@ -34,6 +34,11 @@ boundary.  After each substep the regime of the new state is compared with
 the old; if it changed, the switching time is located by bisection on the
 step length to ``EVENT_TOL`` seconds and the step is cut there.
 
+Fast path.  For the article's model (linear spring, no transmission
+error, ripple, hysteresis or Coulomb friction; :func:`_is_simple`) the
+substeps use :func:`_rk4_linear`, the same RK4 on a four-line right-hand
+side; every other parameter set uses the general :func:`_rhs`.
+
 Step size.  The substep is chosen from upper bounds of the Jacobian's
 rates: the oscillatory ω (mesh mode √(2K·(1/J_i + 1/J_o)), drag springs,
 stiffness-ripple frequency) and the real λ (damping, friction slopes):
@@ -379,6 +384,56 @@ def _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load, h):
 
 
 @njit(cache=True, error_model='numpy')
+def _is_simple(p):
+    """Return True for the article's model: linear spring, no TE/ripple/hysteresis/Coulomb.
+
+    :func:`advance` then steps with :func:`_rk4_linear`, a specialised copy
+    of the frozen-regime RK4 (measured 25 % less time per nominal run).
+    """
+    return (p[P_PIECEWISE] == 0.0 and p[P_TE] == 0.0 and p[P_RIPPLE] == 0.0
+            and p[P_TH] == 0.0 and p[P_TCI] == 0.0 and p[P_TCO] == 0.0)
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _rhs_linear(ti, wi, to, wo, p, side, mode, t_in, t_load):
+    """Right-hand side of the article's model (see :func:`_is_simple`): (ω̇_i, ω̇_o)."""
+    tg = 0.0
+    if side != 0:
+        tc = p[P_K] * (ti - to - side * p[P_BETA])
+        if mode == DAMPED:
+            tg = tc + p[P_C] * (wi - wo)
+        elif mode == LIMITED:
+            tg = 2.0 * tc
+    return ((t_in - tg - p[P_FI] * wi - p[P_CI] * ti) * p[P_INV_JI],
+            (tg - t_load - p[P_FO] * wo - p[P_CO] * to) * p[P_INV_JO])
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _rk4_linear(ti, wi, to, wo, z, p, side, mode, t_in, t_load, h):
+    """RK4 step of :func:`_rhs_linear` (z stays 0 without hysteresis)."""
+    hh = 0.5 * h
+    b1, d1 = _rhs_linear(ti, wi, to, wo, p, side, mode, t_in, t_load)
+    b2, d2 = _rhs_linear(ti + hh * wi, wi + hh * b1, to + hh * wo, wo + hh * d1, p, side, mode,
+                         t_in, t_load)
+    w2i = wi + hh * b1
+    w2o = wo + hh * d1
+    b3, d3 = _rhs_linear(ti + hh * w2i, wi + hh * b2, to + hh * w2o, wo + hh * d2, p, side,
+                         mode, t_in, t_load)
+    w3i = wi + hh * b2
+    w3o = wo + hh * d2
+    b4, d4 = _rhs_linear(ti + h * w3i, wi + h * b3, to + h * w3o, wo + h * d3, p, side, mode,
+                         t_in, t_load)
+    w4i = wi + h * b3
+    w4o = wo + h * d3
+    h6 = h / 6.0
+    return (ti + h6 * (wi + 2.0 * (w2i + w3i) + w4i),
+            wi + h6 * (b1 + 2.0 * (b2 + b3) + b4),
+            to + h6 * (wo + 2.0 * (w2o + w3o) + w4o),
+            wo + h6 * (d1 + 2.0 * (d2 + d3) + d4),
+            z)
+
+
+@njit(cache=True, error_model='numpy')
 def advance(x, p, motor_torque, load_torque, h, stats):
     """Advance state ``x`` in place by ``h`` seconds with held inputs.
 
@@ -407,6 +462,7 @@ def advance(x, p, motor_torque, load_torque, h, stats):
     tm = min(max(motor_torque, -tlim), tlim)
     t_in = tm * p[P_RATIO]
     ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
+    simple = _is_simple(p)
     n = _substeps(wi, p, h)
     hs = h / n
     side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
@@ -419,7 +475,10 @@ def advance(x, p, motor_torque, load_torque, h, stats):
         step = min(hs, remaining)
         if remaining - step < 1e-9 * hs:
             step = remaining
-        y = _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, load_torque, step)
+        if simple:
+            y = _rk4_linear(ti, wi, to, wo, z, p, side, mode, t_in, load_torque, step)
+        else:
+            y = _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, load_torque, step)
         s2, m2, g2, d2 = _classify(y[0], y[1], y[2], y[3], y[4], p)
         if _code(s2, m2, g2, d2) != code:
             if events < MAX_EVENTS:
@@ -432,14 +491,19 @@ def advance(x, p, motor_torque, load_torque, h, stats):
                 hi = step
                 while hi - lo > EVENT_TOL:
                     mid = 0.5 * (lo + hi)
-                    ym = _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in,
-                              load_torque, mid)
+                    if simple:
+                        ym = _rk4_linear(ti, wi, to, wo, z, p, side, mode, t_in,
+                                         load_torque, mid)
+                    else:
+                        ym = _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in,
+                                  load_torque, mid)
                     sm, mm, gm, dm = _classify(ym[0], ym[1], ym[2], ym[3], ym[4], p)
                     if _code(sm, mm, gm, dm) == code:
                         lo = mid
                     else:
                         hi = mid
                         y = ym
+                        s2, m2, g2, d2 = sm, mm, gm, dm
                 if hi != step:
                     step = hi
                 events += 1
@@ -448,7 +512,8 @@ def advance(x, p, motor_torque, load_torque, h, stats):
         ti, wi, to, wo, z = y
         remaining -= step
         substeps += 1
-        side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
+        # The regime of the accepted state (classified above, at hi after a switch).
+        side, mode, seg, hdir = s2, m2, g2, d2
         if side == 0:
             z = 0.0          # hysteresis memory is lost when the teeth separate
         code = _code(side, mode, seg, hdir)
