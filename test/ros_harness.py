@@ -93,6 +93,7 @@ class Probe:
         self.node = rclpy.create_node(name, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
+        self._subs = []
 
     def close(self):
         """Destroy the node and shut the context down."""
@@ -118,8 +119,15 @@ class Probe:
         """Subscribe ``topic`` and return the list its messages (or ``extract(msg)``) go to."""
         out = []
         f = extract or (lambda m: m)
-        self.node.create_subscription(msg_type, topic, lambda m: out.append(f(m)), qos)
+        self._subs.append(self.node.create_subscription(
+            msg_type, topic, lambda m: out.append(f(m)), qos))
         return out
+
+    def drop_subscriptions(self):
+        """Destroy every subscription made by :meth:`collect`."""
+        for sub in self._subs:
+            self.node.destroy_subscription(sub)
+        self._subs = []
 
     def wait_publishers(self, topic, n=1, timeout=20.0):
         """Wait until ``topic`` has at least ``n`` publishers."""

@@ -135,10 +135,11 @@ class SimNode(Node):
         # Load the compiled kernels now (first calls take ~0.1–1 s each), not in
         # the first periods, which would otherwise all be overruns.
         GearSimulator(self.sim.values).step(0.0, 0.0, self.dt)
-        self._publish_state()
+        self.sim.deflection()
         if not self.sim_clock:
             self.t0_ns = self.get_clock().now().nanoseconds
         self.base = (time.monotonic_ns(), 0)
+        self._publish_state()
         if external_clock:
             self.tick_timer = self.create_timer(self.dt, self._on_tick)
         else:
