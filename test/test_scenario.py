@@ -79,3 +79,31 @@ def test_simulate_many_equals_serial_runs():
         one = simulate(v, sc)
         np.testing.assert_array_equal(tr.data, one.data)
         assert tr.data.shape[1] == len(COLUMNS)
+
+
+def test_batch_kernel_equals_stepping_the_simulator():
+    # scenario._run inlines dynamics.advance into its own cached machine code;
+    # numba's cache does not notice when dynamics.py changes, so a stale
+    # __pycache__ would make batch runs disagree with GearSimulator.  Both
+    # must give the same numbers for the same zero-order-hold loop.
+    from swg_actuator.control import law
+    from swg_actuator.control.parameters import (
+        CONTROLLER_SCHEMA, gains_vector, SETPOINT_SCHEMA, setpoint_vector)
+    from swg_actuator.control.signals import signal_value
+    from swg_actuator.model.simulator import GearSimulator
+
+    values = preset('article_nominal')
+    sc = _sine(0.3, 5.0)
+    tr = simulate(values, sc)
+    sim = GearSimulator(values)
+    gains = gains_vector(CONTROLLER_SCHEMA.validate(
+        {'gear_ratio': values['gear.ratio'], 'torque_limit': values['motor.torque_limit']}))
+    sig = setpoint_vector(SETPOINT_SCHEMA.validate(sc.setpoint))
+    ctrl = law.new_controller_state()
+    for k in range(len(tr.t)):
+        assert sim.output_angle == tr.output_angle[k], k
+        assert sim.motor_angle == tr.motor_angle[k], k
+        ref, vref = signal_value(sig, k * sc.dt)
+        fb, fbv = law.feedback(gains, sim.motor_angle, sim.motor_velocity,
+                               sim.output_angle, sim.output_velocity)
+        sim.step(law.controller_update(ctrl, gains, ref, vref, fb, fbv, sc.dt), 0.0, sc.dt)
