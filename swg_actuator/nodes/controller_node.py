@@ -94,14 +94,17 @@ class ControllerNode(Node):
         self.timer = None
         if v['trigger'] == 'timer':
             self.timer = self.create_timer(self.dt, self._on_timer)
-        else:
-            self._thread = threading.Thread(target=self._run, name='control', daemon=True)
-            self._thread.start()
         self.diag_timer = self.create_timer(1.0 / v['diagnostics_rate'], self._publish_diag,
                                             clock=self.steady)
         self.get_logger().info(
             f'{v["rate"]:g} Hz, trigger {v["trigger"]}, setpoint {v["setpoint_source"]}, '
             f'feedback {v["feedback"]}, gear_ratio {v["gear_ratio"]:g}')
+
+    def start(self):
+        """Start the control thread (trigger joint_states; the timer trigger needs none)."""
+        if self.timer is None:
+            self._thread = threading.Thread(target=self._run, name='control', daemon=True)
+            self._thread.start()
 
     def stop(self):
         """Stop the control thread (call before destroying the node)."""
@@ -240,6 +243,7 @@ def main(args=None):
     code = 0
     try:
         node = ControllerNode()
+        node.start()
         executor = make_executor()
         executor.add_node(node)
         executor.spin()

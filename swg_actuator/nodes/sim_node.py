@@ -140,16 +140,20 @@ class SimNode(Node):
             self.t0_ns = self.get_clock().now().nanoseconds
         self.base = (time.monotonic_ns(), 0)
         self._publish_state()
-        if external_clock:
-            self.tick_timer = self.create_timer(self.dt, self._on_tick)
-        else:
-            self._thread = threading.Thread(target=self._run, name='sim_loop', daemon=True)
-            self._thread.start()
+        self.external_clock = external_clock
         self.get_logger().info(
             f'{self.rate:g} Hz, clock_mode {v["clock_mode"]}'
             + (', lockstep' if self.lockstep else '')
             + (', driven by /clock' if external_clock else '')
             + f', gear.ratio {self.sim.ratio:g}, backlash {v["gear.backlash"]:.4g} rad')
+
+    def start(self):
+        """Start the loop: a thread, or a node-clock timer when /clock comes from outside."""
+        if self.external_clock:
+            self.tick_timer = self.create_timer(self.dt, self._on_tick)
+        else:
+            self._thread = threading.Thread(target=self._run, name='sim_loop', daemon=True)
+            self._thread.start()
 
     def stop(self):
         """Stop the loop thread (call before destroying the node)."""
@@ -470,6 +474,7 @@ def main(args=None):
     code = 0
     try:
         node = SimNode()
+        node.start()
         executor = make_executor()
         executor.add_node(node)
         executor.spin()
