@@ -26,6 +26,9 @@ from swg_actuator.control.parameters import (
 from swg_actuator.control.signals import signal_value
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model.parameters import to_vector, validate
+from swg_actuator import jit_cache
+
+jit_cache.configure()  # before any @njit: a cache per kernel version
 
 __all__ = ['Scenario', 'Trajectory', 'simulate', 'simulate_many', 'COLUMNS']
 
@@ -195,4 +198,6 @@ def simulate_many(values_list: Sequence[Mapping[str, Any]], scenario: Scenario,
             return [_simulate_item(it) for it in items]
         with ProcessPoolExecutor(max_workers=workers) as pool:
             return list(pool.map(_simulate_item, items, chunksize=chunksize))
-    return list(executor.map(_simulate_item, items))
+    # Executor.map takes chunksize; process pools batch work items with it, thread
+    # pools ignore it.
+    return list(executor.map(_simulate_item, items, chunksize=chunksize))

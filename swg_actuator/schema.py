@@ -8,6 +8,7 @@ in exactly one place.
 """
 
 from dataclasses import dataclass, field
+import difflib
 import math
 from typing import Any, Dict, Iterable, Mapping, Optional, Tuple
 
@@ -98,22 +99,23 @@ class ParamSpec:
         """
         kind = self.kind
         unit = f' {self.unit}' if self.unit not in ('', '1') else ''
+        allowed = f'allowed {self.range_text()}{unit}'
         if kind == 'bool':
             if not isinstance(value, bool):
-                raise self._error(value, 'must be a bool')
+                raise self._error(value, f'must be a bool, {allowed}')
             return value
         if kind == 'string':
             if not isinstance(value, str):
-                raise self._error(value, 'must be a string')
+                raise self._error(value, f'must be a string, {allowed}')
             if self.choices and value not in self.choices:
                 raise self._error(value, f'must be {self.range_text()}')
             return value
         # Numeric: bool is an int subclass in Python and must not sneak in.
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self._error(value, f'must be a number ({kind})')
+            raise self._error(value, f'must be a number ({kind}), {allowed}')
         if kind == 'integer':
             if isinstance(value, float) and not value.is_integer():
-                raise self._error(value, 'must be an integer')
+                raise self._error(value, f'must be an integer, {allowed}')
             value = int(value)
         else:
             value = float(value)
@@ -186,7 +188,10 @@ class Schema:
         out = dict(self.defaults() if base is None else base)
         for name, value in values.items():
             if name not in self._by_name:
-                raise ParameterError(f'{name} refused: unknown parameter of {self.title}')
+                close = difflib.get_close_matches(name, self._by_name, n=3)
+                hint = f'; did you mean {", ".join(close)}?' if close else ''
+                raise ParameterError(f'{name} refused: unknown parameter of {self.title} '
+                                     f'(value {value!r}){hint}')
             out[name] = self._by_name[name].validate(value)
         return out
 

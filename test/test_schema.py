@@ -66,10 +66,8 @@ def test_wrong_type_is_refused_with_name_and_value(name, value, shown):
     assert msg.startswith(f'{name} = {shown} refused: must be a number'), msg
 
 
-@pytest.mark.xfail(strict=True, reason='schema.ParamSpec.validate: type errors omit the '
-                   'allowed range (owner: schema.py)')
-@pytest.mark.parametrize('name,value,shown', WRONG_TYPE[:2],
-                         ids=[f'{n}={v!r}' for n, v, _ in WRONG_TYPE[:2]])
+@pytest.mark.parametrize('name,value,shown', WRONG_TYPE,
+                         ids=[f'{n}={v!r}' for n, v, _ in WRONG_TYPE])
 def test_wrong_type_message_names_the_allowed_range(name, value, shown):
     msg = _refusal({name: value})
     assert GEAR_SCHEMA[name].range_text() in msg, msg
@@ -80,8 +78,6 @@ def test_unknown_name_is_refused_by_name():
     assert msg.startswith('gear.stifness refused: unknown parameter'), msg
 
 
-@pytest.mark.xfail(strict=True, reason='schema.Schema.validate: unknown-name errors omit the '
-                   'value and the known names (owner: schema.py)')
 def test_unknown_name_message_names_value_and_known_names():
     msg = _refusal({'gear.stifness': 1e4})
     assert '10000' in msg and 'gear.stiffness' in msg, msg

@@ -18,6 +18,10 @@ Feedback comes from the output (θ_o, ω_o) or the motor (θ_m/i, ω_m/i).
 from numba import njit
 import numpy as np
 
+from swg_actuator import jit_cache
+
+jit_cache.configure()  # before any @njit: a cache per kernel version
+
 __all__ = ['G_KP', 'G_KD', 'G_TAU_D', 'G_FF', 'G_KV', 'G_KI', 'G_TLIM', 'G_RATIO',
            'G_MOTOR_FEEDBACK', 'N_GAINS', 'N_CTRL_STATE', 'controller_update',
            'new_controller_state', 'feedback']

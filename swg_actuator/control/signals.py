@@ -17,6 +17,10 @@ import math
 from numba import njit
 import numpy as np
 
+from swg_actuator import jit_cache
+
+jit_cache.configure()  # before any @njit: a cache per kernel version
+
 __all__ = ['WAVEFORMS', 'S_KIND', 'S_AMPLITUDE', 'S_FREQUENCY', 'S_OFFSET', 'S_DELAY',
            'S_F1', 'S_DURATION', 'N_SIGNAL', 'signal_vector', 'signal_value']
 

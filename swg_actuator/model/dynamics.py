@@ -52,6 +52,10 @@ import math
 from numba import njit
 import numpy as np
 
+from swg_actuator import jit_cache
+
+jit_cache.configure()  # before any @njit: a cache per kernel version
+
 __all__ = ['N_STATE', 'N_PARAMS', 'advance', 'derive', 'rhs_auto', 'classify', 'mesh_torque',
            'deflection', 'mechanical_energy', 'substeps_for', 'SUBSTEP_CFL',
            'STABILITY_CFL', 'EVENT_TOL']
