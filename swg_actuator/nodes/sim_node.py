@@ -62,9 +62,11 @@ from swg_actuator.schema import ParameterError
 __all__ = ['SimNode', 'main']
 
 _SIDES = {-1: 'negative flank', 0: 'in backlash gap', 1: 'positive flank'}
-# Reliable and shallow: lockstep cannot afford a lost message, and a 1 kHz state
-# is worthless a few periods later.
-_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# Reliable, because lockstep cannot afford a lost message; 100 deep (0.1 s at
+# 1 kHz), because a reliable writer drops samples a slow reader has not yet
+# acknowledged once its history is full, and Python readers on a loaded machine
+# stall for 10–25 ms now and then (measured).
+_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _stamp(ns: int) -> Time:
