@@ -21,9 +21,11 @@ from swg_actuator.scenario import Scenario, simulate
 #: Lockstep agreement with the batch run (rad); the two execute the same compiled
 #: law and kernel on the same inputs, so only float formatting could differ.
 LOCKSTEP_TOL = 1e-9
-#: Real-time agreement (rad) for a 0.05 rad step: late wake-ups (overruns) make the
-#: sim hold a command one extra period now and then, which a batch run never does.
-REALTIME_TOL = 2.5e-3
+#: Real-time agreement (rad) for a 0.05 rad step: late wake-ups (overruns; about a
+#: third of the periods on the shared 2-core test machine) make the sim hold a
+#: command one extra period now and then, which a batch run never does.  Measured
+#: here: 2.2e-3 to 2.5e-3 rad maximum deviation.
+REALTIME_TOL = 6e-3
 
 STEP = {'waveform': 'step', 'amplitude': 0.05, 'start_delay': 0.1}
 SINE = {'waveform': 'sine', 'amplitude': 0.05, 'frequency': 2.0, 'start_delay': 0.05}
@@ -139,6 +141,7 @@ def test_realtime_step_matches_batch_loosely(probe, tmp_path):
     j = int(np.argmax(ref != 0.0))
     err = np.max(np.abs(live - ref[j:j + 500]))
     assert err <= REALTIME_TOL, err
+    assert abs(live[-1] - ref[j + 499]) <= 2e-3     # same settled value
     assert np.ptp(live) > 0.03
 
 
