@@ -1,9 +1,12 @@
-"""sim_node as a real process: rate, parameters, inputs, reset, params file, diagnostics."""
+"""sim_node as a real process: rate, parameters, inputs, reset, params file, clocks."""
+
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 import pytest
 from rcl_interfaces.msg import ParameterType
+from rosgraph_msgs.msg import Clock
 from ros_harness import finite, level_of, NodeProcess, Probe, stamp_ns
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -202,3 +205,42 @@ def test_lockstep_needs_sim_clock(tmp_path):
     node.proc.wait(30.0)
     assert node.proc.returncode == 2 and 'clock_mode sim' in node.log()
     node.stop()
+
+
+def test_sim_clock_runs_at_time_scale(probe, tmp_path):
+    clocks = probe.collect(Clock, '/clock', lambda m: (stamp_ns(m.clock), time.monotonic()))
+    node = NodeProcess('sim_node', ['-p', 'clock_mode:=sim', '-p', 'time_scale:=2.0'],
+                       log_dir=tmp_path)
+    try:
+        probe.spin_until(lambda: len(clocks) > 100, 30.0, '/clock from sim_node')
+        n = len(clocks)
+        probe.spin_for(1.5)
+        (s0, w0), (s1, w1) = clocks[n], clocks[-1]
+        # Probe delivery lag blurs the wall instants a little: ±15 %.
+        assert 1.7 <= (s1 - s0) * 1e-9 / (w1 - w0) <= 2.3
+    finally:
+        node.stop()
+        probe.drop_subscriptions()
+
+
+def test_use_sim_time_follows_external_clock(probe, tmp_path):
+    states = probe.collect(JointState, '/joint_states', lambda m: stamp_ns(m.header.stamp))
+    pub = probe.node.create_publisher(Clock, '/clock', 10)
+    node = NodeProcess('sim_node', ['-p', 'use_sim_time:=true'], log_dir=tmp_path)
+    t_ns = [50_000_000_000]
+
+    def tick():
+        t_ns[0] += 1_000_000
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(t_ns[0], 1_000_000_000)
+        pub.publish(msg)
+    timer = probe.node.create_timer(0.004, tick)     # simulated time at 1/4 speed
+    try:
+        probe.spin_until(lambda: len(states) > 50, 30.0, 'joint_states on /clock')
+        # State times come from the external clock, not the wall clock.
+        assert all(50e9 <= s <= t_ns[0] + 1e6 for s in states[5:])
+        assert states[-1] - states[5] > 0
+    finally:
+        probe.node.destroy_timer(timer)
+        node.stop()
+        probe.drop_subscriptions()

@@ -278,6 +278,10 @@ class SimNode(Node):
 
     def _on_tick(self):
         """Advance on the node clock (use_sim_time with an external /clock)."""
+        if self.k == 0 and self.t0_ns == 0:
+            # /clock had not started at construction: t_0 is its first reading.
+            self.t0_ns = self.get_clock().now().nanoseconds
+            return
         self._take_commands()
         self._supervise()
         behind = self._target_step() - self.k
