@@ -1,7 +1,5 @@
 """sim_node as a real process: rate, parameters, inputs, reset, params file, clocks."""
 
-import time
-
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 import pytest
@@ -208,22 +206,29 @@ def test_lockstep_needs_sim_clock(tmp_path):
 
 
 def test_sim_clock_runs_at_time_scale(probe, tmp_path):
-    clocks = probe.collect(Clock, '/clock', lambda m: (stamp_ns(m.clock), time.monotonic()))
-    node = NodeProcess('sim_node', ['-p', 'clock_mode:=sim', '-p', 'time_scale:=2.0'],
-                       log_dir=tmp_path)
+    probe.drop_subscriptions()      # earlier tests' 1 kHz subscriptions would load the probe
+    clocks = probe.collect(Clock, '/clock', lambda m: stamp_ns(m.clock))
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
+    node = NodeProcess('sim_node', ['-p', 'clock_mode:=sim', '-p', 'time_scale:=2.0',
+                                    '-p', 'diagnostics_rate:=4.0'], log_dir=tmp_path)
+
+    def factors():
+        return [float(v.value) for a in diags for st in a.status
+                if st.name == 'sim_node: loop' for v in st.values
+                if v.key == 'real_time_factor']
     try:
-        probe.spin_until(lambda: len(clocks) > 100, 30.0, '/clock from sim_node')
-        n = len(clocks)
-        probe.spin_for(1.5)
-        (s0, w0), (s1, w1) = clocks[n], clocks[-1]
-        # Probe delivery lag blurs the wall instants a little: ±15 %.
-        assert 1.7 <= (s1 - s0) * 1e-9 / (w1 - w0) <= 2.3
+        probe.spin_until(lambda: len(factors()) >= 6, 30.0, 'sim_node loop diagnostics')
+        # sim_node's own measure (simulated s per steady s over each window), after
+        # the start-up window: twice real time.
+        assert all(1.8 <= f <= 2.2 for f in factors()[2:]), factors()
+        assert clocks and clocks == sorted(clocks)      # /clock never goes back
     finally:
         node.stop()
         probe.drop_subscriptions()
 
 
 def test_use_sim_time_follows_external_clock(probe, tmp_path):
+    probe.drop_subscriptions()
     states = probe.collect(JointState, '/joint_states', lambda m: stamp_ns(m.header.stamp))
     pub = probe.node.create_publisher(Clock, '/clock', 10)
     node = NodeProcess('sim_node', ['-p', 'use_sim_time:=true'], log_dir=tmp_path)
