@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 import pytest
 from ros_harness import child_env, Probe
 
@@ -61,10 +62,15 @@ def test_installed_executable_starts_and_stops(install, probe, exe, tmp_path):
     log = open(tmp_path / f'{exe}.log', 'w')
     proc = subprocess.Popen([str(pkg / 'lib' / 'swg_actuator' / exe)], env=env, cwd=tmp_path,
                             stdout=log, stderr=subprocess.STDOUT)
+    diags = probe.collect(DiagnosticArray, '/diagnostics', lambda m: [
+        st.name for st in m.status])
     try:
         topic = LOOP_EXECUTABLES[exe]
         probe.spin_until(lambda: probe.node.count_publishers(topic) >= 1 or
                          proc.poll() is not None, 30.0, f'{exe} on the graph')
+        # Its diagnostics come from the spinning executor: the node is fully up.
+        probe.spin_until(lambda: any(n.startswith(exe) for names in diags for n in names)
+                         or proc.poll() is not None, 30.0, f'{exe} diagnostics')
         assert proc.poll() is None, (tmp_path / f'{exe}.log').read_text()
         proc.send_signal(signal.SIGINT)
         assert proc.wait(10.0) == 0, (tmp_path / f'{exe}.log').read_text()
@@ -73,3 +79,4 @@ def test_installed_executable_starts_and_stops(install, probe, exe, tmp_path):
             proc.kill()
             proc.wait()
         log.close()
+        probe.drop_subscriptions()
