@@ -117,7 +117,7 @@ def test_lockstep_is_bit_identical_under_load(probe, tmp_path, lockstep_sine):
     assert np.array_equal(loaded, lockstep_sine)
 
 
-def _start_realtime(probe, tmp, sp, timeout=0.1):
+def _start_realtime(probe, tmp, sp, timeout=0.3):
     sim = NodeProcess('sim_node', ['-p', f'command_timeout:={timeout}'], log_dir=tmp)
     probe.wait_publishers('/joint_states')
     ctrl = NodeProcess('controller_node', ['-p', 'setpoint_source:=internal']
@@ -156,7 +156,9 @@ def test_backlash_change_and_controller_loss(probe, tmp_path):
                          lambda m: (stamp_ns(m.header.stamp), m.vector.x))
     diags = probe.collect(DiagnosticArray, '/diagnostics')
     sine = dict(SINE, amplitude=0.1)
-    timeout = 0.1
+    # 0.3 s: long enough that a scheduling hiccup of the 2-core machine (seen: ~0.1 s
+    # with three 1 kHz Python processes) is not taken for a dead controller.
+    timeout = 0.3
     sim, ctrl = _start_realtime(probe, tmp_path, sine, timeout)
     ctrl2 = None
     try:
@@ -168,7 +170,9 @@ def test_backlash_change_and_controller_loss(probe, tmp_path):
         (res,) = probe.set_params(client, gear__backlash=0.02)
         assert res.successful, res.reason
         n = len(defl)
-        probe.spin_until(lambda: len(defl) > n + 600, 10.0, '0.6 s of deflection')
+        # A full sine period (1 Hz) after the change holds two reversals, each of
+        # which carries the input across the whole new gap.
+        probe.spin_until(lambda: len(defl) > n + 1300, 10.0, '1.3 s of deflection')
         after = np.ptp([d[1] for d in defl[n + 100:]])
         assert after > 0.015 and after > 3 * before, (before, after)
 
