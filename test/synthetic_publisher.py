@@ -45,6 +45,9 @@ def main(argv=None):
     p.add_argument('--gear-lag-deg', type=float, default=2.0)
     p.add_argument('--subscribers', type=int, default=1)
     p.add_argument('--wait', type=float, default=30.0, help='graph wait timeout (s)')
+    p.add_argument('--go-on-stdin', action='store_true',
+                   help='after matching, print "matched" and wait for a line on stdin '
+                        '(the reader side confirms it has discovered us)')
     args, ros_args = p.parse_known_args(argv)
     rclpy.init(args=ros_args)
     node = Node('synthetic_loop')
@@ -60,6 +63,9 @@ def main(argv=None):
             print(json.dumps({'error': 'no subscriber matched'}), flush=True)
             return 3
         rclpy.spin_once(node, timeout_sec=0.05)
+    if args.go_on_stdin:
+        print('matched', flush=True)
+        sys.stdin.readline()
     sp = JointState(name=['output_joint'], position=[0.0], velocity=[0.0])
     js = JointState(name=['input_joint', 'output_joint'], position=[0.0, 0.0],
                     velocity=[0.0, 0.0], effort=[0.0, 0.0])

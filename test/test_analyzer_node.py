@@ -63,8 +63,24 @@ def test_records_without_loss_publishes_lag_and_closes_on_sigint(ros_env, tmp_pa
         pub = subprocess.Popen(
             [sys.executable, str(ROOT / 'test' / 'synthetic_publisher.py'),
              '--duration', '4', '--frequency', '2.5', '--lag-deg', str(LAG_DEG),
-             '--gear-lag-deg', str(GEAR_LAG_DEG), '--wait', '30'],
-            env=ros_env, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+             '--gear-lag-deg', str(GEAR_LAG_DEG), '--wait', '30', '--go-on-stdin'],
+            env=ros_env, cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        assert pub.stdout.readline().strip() == 'matched'
+        # The publisher sees the analyzer's readers; wait until the analyzer has also
+        # discovered the publisher (its diagnostics say so) before a sample is sent.
+
+        def discovered():
+            rec = [s for a in diags[-1:] for s in a.status if s.name.endswith('recorder')]
+            vals = {kv.key: kv.value for s in rec for kv in s.values}
+            return all(vals.get(f'publishers /{t}', '0') != '0'
+                       for t in ('joint_states', 'setpoint'))
+
+        deadline = time.monotonic() + 30
+        while not discovered() and time.monotonic() < deadline:
+            rclpy.spin_once(probe, timeout_sec=0.1)
+        assert discovered(), 'analyzer_node never discovered the publisher'
+        pub.stdin.write('go\n')
+        pub.stdin.flush()
         deadline = time.monotonic() + 60
         while pub.poll() is None and time.monotonic() < deadline:
             rclpy.spin_once(probe, timeout_sec=0.1)

@@ -8,12 +8,11 @@ BagWriter` untouched; ``setpoint`` and ``joint_states`` are also deserialized in
 """
 
 import importlib
-import os
 import sys
 import time
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
@@ -29,8 +28,9 @@ from std_msgs.msg import Float64
 
 from ..analysis.online import OnlineAnalyzer
 from ..bag.writer import BagWriteError, BagWriter, default_bag_path
+from .runtime import make_executor, spin
 
-__all__ = ['AnalyzerNode', 'main', 'DEFAULT_TOPICS', 'KNOWN_TYPES', 'make_executor']
+__all__ = ['AnalyzerNode', 'main', 'DEFAULT_TOPICS', 'KNOWN_TYPES']
 
 DEFAULT_TOPICS = ['joint_states', 'joint_commands', 'setpoint', 'gear_torque', 'motor_torque',
                   'gear_deflection', 'load_torque', 'analysis/phase_lag', '/diagnostics',
@@ -55,23 +55,6 @@ _DEPTH = 5000
 # Messages taken per executor wake-up: rclpy's executor costs ~100 µs per callback, so
 # each callback drains what is already queued instead of returning to the wait set.
 _BATCH = 500
-
-
-def make_executor():
-    """Return the executor: SingleThreadedExecutor, or EventsExecutor on request.
-
-    ``rclpy.experimental.EventsExecutor`` would cost about a third of the CPU at 1 kHz,
-    but with the rclpy 7.1.6 wheels used here its timers never fire, discovery stalls and
-    SIGINT/SIGTERM are ignored (measured: a 10 ms timer never ran in 10 s). So it is
-    opt-in with ``SWG_EXECUTOR=events`` for installations where it works.
-    """
-    if os.environ.get('SWG_EXECUTOR', '') == 'events':
-        try:
-            from rclpy.experimental import EventsExecutor
-            return EventsExecutor()
-        except ImportError:
-            pass
-    return SingleThreadedExecutor()
 
 
 def _msg_class(type_name):
@@ -416,6 +399,12 @@ class AnalyzerNode(Node):
         st.values = [_kv('bag_path', self.bag_path), _kv('dropped', lost),
                      _kv('joint_states_stamp_gaps', self._gaps)]
         st.values += [_kv(f'recorded {n}', c) for n, c in sorted(counts.items())]
+        # Publishers this node's participant has discovered: a writer can see a reader
+        # matched before the reader has matched the writer, and samples sent in that
+        # window never reach a volatile reader; a test (or a careful user) starts
+        # publishing only once this count is up.
+        st.values += [_kv(f'publishers {t.name}', self.count_publishers(t.name))
+                      for t in self._topics.values() if t.sub is not None]
         return st
 
     # -- shutdown -------------------------------------------------------------------------
@@ -447,7 +436,7 @@ def main(args=None):
         node = AnalyzerNode()
         executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

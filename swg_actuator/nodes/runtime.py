@@ -10,9 +10,10 @@ selects the EventsExecutor where it works (e.g. a newer rclpy).
 
 import os
 
+import rclpy
 from rclpy.executors import SingleThreadedExecutor
 
-__all__ = ['make_executor']
+__all__ = ['make_executor', 'spin']
 
 
 def make_executor():
@@ -24,3 +25,18 @@ def make_executor():
         except ImportError:
             pass
     return SingleThreadedExecutor()
+
+
+def spin(executor) -> None:
+    """Spin ``executor`` until shutdown.
+
+    A SIGINT/SIGTERM that lands while the executor builds its wait set makes
+    rclpy raise ``RCLError: ... context is not valid`` instead of
+    ``ExternalShutdownException`` (seen about once in five SIGTERMs here).
+    Once the context is shut down that is a clean stop, not a crash.
+    """
+    try:
+        executor.spin()
+    except Exception:
+        if rclpy.ok():
+            raise

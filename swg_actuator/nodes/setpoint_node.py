@@ -27,7 +27,7 @@ from swg_actuator.control.parameters import SETPOINT_SCHEMA, setpoint_vector
 from swg_actuator.control.signals import signal_value
 from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import SETPOINT_NODE_SCHEMA
-from swg_actuator.nodes.runtime import make_executor
+from swg_actuator.nodes.runtime import make_executor, spin
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.schema import ParameterError
 
@@ -97,7 +97,7 @@ def main(args=None):
         node = SetpointNode()
         executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, InvalidParameterValueException) as exc:

@@ -56,7 +56,7 @@ from swg_actuator.nodes.node_parameters import SIM_NODE_SCHEMA
 from swg_actuator.nodes.polling import (PolledSubscription, precise_sleep_until,
                                         reduce_timer_slack, set_realtime_priority)
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.nodes.runtime import make_executor
+from swg_actuator.nodes.runtime import make_executor, spin
 from swg_actuator.schema import ParameterError
 
 __all__ = ['SimNode', 'main']
@@ -483,7 +483,7 @@ def main(args=None):
         node.start()
         executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, InvalidParameterValueException) as exc:
