@@ -18,6 +18,8 @@ import yaml
 
 from swg_actuator.control.parameters import CONTROLLER_SCHEMA, SETPOINT_SCHEMA
 from swg_actuator.model.parameters import GEAR_SCHEMA, PRESETS, preset
+from swg_actuator.nodes.node_parameters import (
+    CONTROLLER_NODE_SCHEMA, SETPOINT_NODE_SCHEMA, SIM_NODE_SCHEMA)
 
 __all__ = ['preset_yaml', 'readme_tables', 'main']
 
@@ -52,6 +54,9 @@ def readme_tables() -> Dict[str, str]:
         'gear': GEAR_SCHEMA.markdown_table(),
         'controller': CONTROLLER_SCHEMA.markdown_table(),
         'setpoint': SETPOINT_SCHEMA.markdown_table(),
+        'sim_runtime': SIM_NODE_SCHEMA.markdown_table(),
+        'controller_runtime': CONTROLLER_NODE_SCHEMA.markdown_table(),
+        'setpoint_runtime': SETPOINT_NODE_SCHEMA.markdown_table(),
     }
 
 
