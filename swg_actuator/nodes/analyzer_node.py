@@ -88,11 +88,15 @@ def _kv(key, value):
 class _Topic:
     """Book-keeping of one recorded topic."""
 
-    __slots__ = ('name', 'type', 'sub', 'reliable', 'received', 'lost')
+    __slots__ = ('name', 'type', 'sub', 'reliable', 'received', 'lost', 'transient',
+                 'last_source_ns', 'skip_until_ns')
 
     def __init__(self, name, type_name):
         self.name, self.type = name, type_name
         self.sub, self.reliable, self.received, self.lost = None, True, 0, 0
+        self.transient = False       # subscribed transient-local (publishers keep history)
+        self.last_source_ns = 0      # source stamp of the newest message handled
+        self.skip_until_ns = 0       # after a re-subscription: history already handled
 
 
 class AnalyzerNode(Node):
@@ -205,13 +209,28 @@ class AnalyzerNode(Node):
         return SetParametersResult(successful=True)
 
     # -- subscriptions --------------------------------------------------------------------
+    def _publishers_keep_history(self, name):
+        infos = self.get_publishers_info_by_topic(name)
+        return bool(infos) and all(
+            i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+
     def _subscribe(self, topic, reliable=True):
+        # Durability follows the publishers, as rosbag2 does: transient local when
+        # every publisher keeps history (sim_node's state topics do), so what was
+        # published before this reader matched is still delivered; volatile otherwise,
+        # since a transient-local reader would not match a volatile publisher at all.
+        transient = self._publishers_keep_history(topic.name)
         qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=_DEPTH,
                          reliability=(ReliabilityPolicy.RELIABLE if reliable
                                       else ReliabilityPolicy.BEST_EFFORT),
-                         durability=DurabilityPolicy.VOLATILE)
+                         durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
+                                     else DurabilityPolicy.VOLATILE))
         if topic.sub is not None:
             self.destroy_subscription(topic.sub)
+            # The new reader is handed the publishers' history again: skip what the
+            # old one already delivered.
+            topic.skip_until_ns = topic.last_source_ns
+        topic.transient = transient
 
         def lost(info, topic=topic):
             topic.lost += info.total_count_change
@@ -226,17 +245,23 @@ class AnalyzerNode(Node):
     def _on_raw(self, topic, kind, data, info):
         sub = topic.sub
         for _ in range(_BATCH):
-            topic.received += 1
-            if self.writer is not None and topic.name in self._recorded:
-                self._record_message(topic, data, info)
-            if kind is not None:
-                self._feed(kind, deserialize_message(data, JointState))
+            src = info.get('source_timestamp', 0)
+            if not src or src > topic.skip_until_ns:   # else: seen before re-subscribing
+                topic.last_source_ns = max(topic.last_source_ns, src)
+                self._handle(topic, kind, data, info)
             # drain the queue in this callback (same take call the executor makes)
             with sub.handle:
                 nxt = sub.handle.take_message(sub.msg_type, True)
             if nxt is None:
                 return
             data, info = nxt
+
+    def _handle(self, topic, kind, data, info):
+        topic.received += 1
+        if self.writer is not None and topic.name in self._recorded:
+            self._record_message(topic, data, info)
+        if kind is not None:
+            self._feed(kind, deserialize_message(data, JointState))
 
     def _record_message(self, topic, data, info):
         # the middleware's receive stamp is exact even when the executor runs late; under
@@ -297,11 +322,14 @@ class AnalyzerNode(Node):
                 except (ImportError, AttributeError) as exc:
                     self.get_logger().warn(f'cannot record {t.name} ({t.type}): {exc}')
                     t.type = None
-            elif t.sub is not None and t.reliable and types:
+            elif t.sub is not None and types:
                 infos = self.get_publishers_info_by_topic(t.name)
-                if infos and all(i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
-                                 for i in infos):
+                if t.reliable and infos and all(
+                        i.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                        for i in infos):
                     self._subscribe(t, reliable=False)  # else we would never match them
+                elif not t.transient and self._publishers_keep_history(t.name):
+                    self._subscribe(t, reliable=t.reliable)   # fetch their history
         self._poll_parameters()
 
     def _poll_parameters(self):

@@ -31,15 +31,18 @@ loop instead, so an external /clock sets the pace.
 """
 
 import math
+import signal
 import threading
 import time
 
 import rclpy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.duration import Duration
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
@@ -67,6 +70,12 @@ _SIDES = {-1: 'negative flank', 0: 'in backlash gap', 1: 'positive flank'}
 # acknowledged once its history is full, and Python readers on a loaded machine
 # stall for 10–25 ms now and then (measured).
 _QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+# State topics also keep 2 s for late joiners (transient local): a recorder that
+# discovers sim_node a moment after it started still gets every state from the
+# first one, so a bag's count can equal the published count.  Volatile readers
+# (the controller, `ros2 topic echo`) match as usual and get only new samples.
+_STATE_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def _stamp(ns: int) -> Time:
@@ -98,6 +107,7 @@ class SimNode(Node):
         # Loop book-keeping: k steps taken since t_0 (stamps), m_0 the steady time of
         # t_0 (deadlines); counters for diagnostics.
         self.k = 0
+        self.published_states = 0      # joint_states messages sent (diagnostics, exit log)
         self.t0_ns = 0 if self.sim_clock else self.get_clock().now().nanoseconds
         self.base = (time.monotonic_ns(), 0)
         self.command = 0.0
@@ -114,10 +124,10 @@ class SimNode(Node):
         self._last_level = None
 
         self._build_messages(v['input_joint'], v['output_joint'])
-        self.js_pub = self.create_publisher(JointState, 'joint_states', _QOS)
-        self.gear_pub = self.create_publisher(WrenchStamped, 'gear_torque', _QOS)
-        self.motor_pub = self.create_publisher(WrenchStamped, 'motor_torque', _QOS)
-        self.defl_pub = self.create_publisher(Vector3Stamped, 'gear_deflection', _QOS)
+        self.js_pub = self.create_publisher(JointState, 'joint_states', _STATE_QOS)
+        self.gear_pub = self.create_publisher(WrenchStamped, 'gear_torque', _STATE_QOS)
+        self.motor_pub = self.create_publisher(WrenchStamped, 'motor_torque', _STATE_QOS)
+        self.defl_pub = self.create_publisher(Vector3Stamped, 'gear_deflection', _STATE_QOS)
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', _QOS)
                           if self.sim_clock else None)
@@ -158,10 +168,13 @@ class SimNode(Node):
             self._thread.start()
 
     def stop(self):
-        """Stop the loop thread (call before destroying the node)."""
+        """Stop the loop thread, let readers acknowledge the last states, log the count."""
         self._running = False
         if self._thread is not None:
             self._thread.join(2.0)
+        # Reliable readers (a recorder) may still be catching up: give them the tail.
+        self.js_pub.wait_for_all_acked(Duration(seconds=2.0))
+        print(f'sim_node: published {self.published_states} joint_states', flush=True)
 
     # -- parameters ---------------------------------------------------------------------
     def _check(self, changes, values):
@@ -353,6 +366,7 @@ class SimNode(Node):
         js.velocity = [sim.motor_velocity, sim.output_velocity]
         js.effort = [tm, tg]
         self.js_pub.publish(js)
+        self.published_states += 1
         return tm, tg, theta_m, theta_o
 
     # -- inputs -------------------------------------------------------------------------
@@ -456,7 +470,8 @@ class SimNode(Node):
                 'max_lateness_ms': self._max_late_ns * 1e-6,
                 'substeps_per_step': (substeps - sub0) / steps if steps else 0.0,
                 'contact_events': int(self.sim.stats[1]),
-                'unlocated_events': int(self.sim.stats[2]), 'resets': self.counts['resets']}
+                'unlocated_events': int(self.sim.stats[2]), 'resets': self.counts['resets'],
+                'published_joint_states': self.published_states}
         self._max_late_ns = 0
         loop_level = diag.WARN if self.counts['slips'] else diag.OK
         loop_msg = (f'{loop["rate_achieved_hz"]:.1f} Hz, RTF {loop["real_time_factor"]:.3f}'
@@ -473,9 +488,18 @@ class SimNode(Node):
         self.diag_pub.publish(diag.diagnostic_array(_stamp(self._state_ns(k)), statuses))
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def main(args=None):
-    """Run sim_node until SIGINT or shutdown."""
-    rclpy.init(args=args)
+    """Run sim_node until SIGINT/SIGTERM or shutdown."""
+    # SIGINT/SIGTERM become KeyboardInterrupt here instead of rclpy shutting the
+    # context down from its signal handler: the publishers must stay valid so
+    # stop() can wait for readers (a recorder) to acknowledge the last states.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
     node = None
     code = 0
     try:

@@ -1,0 +1,77 @@
+"""The live loop recorded by analyzer_node loses nothing (issue 4: 60 s at 1 kHz).
+
+sim_node, controller_node, setpoint_node and analyzer_node run as real processes.
+sim_node counts the joint_states it publishes and, on SIGINT, waits for its
+reliable readers to acknowledge the tail before it prints the count; the bag,
+read back by the independent ``rosbags`` library, must hold exactly that many.
+"""
+
+import os
+from pathlib import Path
+import re
+
+from diagnostic_msgs.msg import DiagnosticArray
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import get_typestore, Stores
+
+from ros_harness import NodeProcess, Probe
+
+ROOT = Path(__file__).resolve().parents[1]
+DURATION_S = float(os.environ.get('SWG_RECORDING_TEST_S', '60'))
+RATE_HZ = 1000
+
+
+def _recorded(diags, topic):
+    for arr in reversed(diags):
+        for st in arr.status:
+            if st.name.endswith('recorder'):
+                vals = {kv.key: kv.value for kv in st.values}
+                if f'recorded {topic}' in vals:
+                    return int(vals[f'recorded {topic}'])
+    return 0
+
+
+def test_live_loop_recorded_without_loss(tmp_path):
+    bag = tmp_path / 'loop'
+    probe = Probe('recording_test_probe')
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
+    procs = []
+    try:
+        ana = NodeProcess('analyzer_node', [
+            '-p', f'bag_path:={bag}', '-p', 'publish_rate:=2.0',
+            '-p', 'topics:=[joint_states, joint_commands, setpoint]'], log_dir=tmp_path)
+        procs.append(ana)
+        sim = NodeProcess('sim_node', [
+            '--params-file', str(ROOT / 'config' / 'article_nominal.yaml'),
+            '-p', f'rate:={float(RATE_HZ)}'], log_dir=tmp_path)
+        procs.append(sim)
+        procs.append(NodeProcess('controller_node', [], log_dir=tmp_path))
+        procs.append(NodeProcess('setpoint_node', [
+            '-p', 'waveform:=sine', '-p', 'amplitude:=0.05', '-p', 'frequency:=1.0',
+            '-p', 'rate:=200.0'], log_dir=tmp_path))
+        probe.spin_until(lambda: _recorded(diags, '/joint_states') > 0, 60.0,
+                         'the first recorded joint_states')
+        target = int(DURATION_S * RATE_HZ)
+        probe.spin_until(lambda: _recorded(diags, '/joint_states') >= target,
+                         3.0 * DURATION_S, f'{target} recorded joint_states')
+        for p in procs[:0:-1]:          # setpoint, controller, then sim (prints its count)
+            assert p.stop() == 0, p.log()
+        match = re.search(r'sim_node: published (\d+) joint_states', sim.log())
+        assert match, sim.log()
+        published = int(match.group(1))
+        assert ana.stop() == 0, ana.log()
+    finally:
+        for p in procs:
+            p.stop()
+        probe.close()
+    assert published >= DURATION_S * RATE_HZ
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    count, stamps = 0, []
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic == '/joint_states']
+        for conn, _, raw in reader.messages(connections=conns):
+            msg = typestore.deserialize_cdr(raw, conn.msgtype)
+            stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
+            count += 1
+    assert count == published, (count, published)
+    assert len(set(stamps)) == count            # no duplicates from re-subscribing
