@@ -11,8 +11,6 @@ import importlib
 import sys
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
@@ -28,7 +26,7 @@ from std_msgs.msg import Float64
 
 from ..analysis.online import OnlineAnalyzer
 from ..bag.writer import BagWriteError, BagWriter, default_bag_path
-from .runtime import make_executor, spin
+from .runtime import run_node
 
 __all__ = ['AnalyzerNode', 'main', 'DEFAULT_TOPICS', 'KNOWN_TYPES']
 
@@ -444,6 +442,10 @@ class AnalyzerNode(Node):
             except BagWriteError as exc:
                 self._write_error = str(exc)
 
+    def stop(self):
+        """Close the bag before the node is destroyed (called by run_node)."""
+        self.close_bag()
+
     def close_bag(self):
         """Finish the bag (MCAP summary and metadata.yaml); safe to call twice."""
         w = self.writer
@@ -458,21 +460,8 @@ class AnalyzerNode(Node):
 
 def main(args=None):
     """Run analyzer_node until SIGINT/SIGTERM, then close the bag completely."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = AnalyzerNode()
-        executor = make_executor()
-        executor.add_node(node)
-        spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close_bag()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    return run_node(AnalyzerNode, 'analyzer_node', args)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

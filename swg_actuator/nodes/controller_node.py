@@ -26,8 +26,6 @@ import time
 
 import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -42,9 +40,8 @@ from swg_actuator.nodes.node_parameters import (CONTROLLER_NODE_SCHEMA,
                                                 CONTROLLER_SETPOINT_SCHEMA)
 from swg_actuator.nodes.polling import (PolledSubscription, reduce_timer_slack,
                                         set_realtime_priority)
-from swg_actuator.nodes.runtime import make_executor, spin
+from swg_actuator.nodes.runtime import run_node
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.schema import ParameterError
 
 __all__ = ['ControllerNode', 'main']
 
@@ -237,27 +234,8 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    """Run controller_node until SIGINT or shutdown."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = ControllerNode()
-        node.start()
-        executor = make_executor()
-        executor.add_node(node)
-        spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ParameterError, InvalidParameterValueException) as exc:
-        print(f'controller_node: refused start-up parameters: {exc}', flush=True)
-        code = 2
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run controller_node until SIGINT/SIGTERM or shutdown; return the exit code."""
+    return run_node(ControllerNode, 'controller_node', args)
 
 
 if __name__ == '__main__':

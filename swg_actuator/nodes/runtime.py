@@ -9,11 +9,16 @@ selects the EventsExecutor where it works (e.g. a newer rclpy).
 """
 
 import os
+import signal
 
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
-__all__ = ['make_executor', 'spin']
+from swg_actuator.schema import ParameterError
+
+__all__ = ['make_executor', 'spin', 'run_node']
 
 
 def make_executor():
@@ -40,3 +45,48 @@ def spin(executor) -> None:
     except Exception:
         if rclpy.ok():
             raise
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def run_node(factory, name, args=None, own_signals=False) -> int:
+    """Init rclpy, build the node, spin until SIGINT/SIGTERM, clean up; return the exit code.
+
+    The ``main()`` of every loop node (as in the ROS 2 demos).  The node's optional
+    ``start()`` runs before spinning and ``stop()`` before it is destroyed.  Refused
+    start-up parameters (a bad params file) end the node with exit code 2 and the
+    reason, rather than running on defaults.
+
+    With ``own_signals`` SIGINT/SIGTERM raise KeyboardInterrupt instead of rclpy
+    shutting the context down from its handler, so the publishers are still valid in
+    ``stop()`` (sim_node waits there for readers to acknowledge its last states).
+    """
+    if own_signals:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        signal.signal(signal.SIGINT, _interrupt)
+        signal.signal(signal.SIGTERM, _interrupt)
+    else:
+        rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        if hasattr(node, 'start'):
+            node.start()
+        executor = make_executor()
+        executor.add_node(node)
+        spin(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterError, InvalidParameterValueException) as exc:
+        print(f'{name}: refused start-up parameters: {exc}', flush=True)
+        code = 2
+    finally:
+        if node is not None:
+            if hasattr(node, 'stop'):
+                node.stop()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

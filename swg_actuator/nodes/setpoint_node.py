@@ -14,10 +14,7 @@ the time since the node's first publication.  Nothing is published while a
 simulated clock has not started (ROS time 0).
 """
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -27,9 +24,8 @@ from swg_actuator.control.parameters import SETPOINT_SCHEMA, setpoint_vector
 from swg_actuator.control.signals import signal_value
 from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import SETPOINT_NODE_SCHEMA
-from swg_actuator.nodes.runtime import make_executor, spin
+from swg_actuator.nodes.runtime import run_node
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.schema import ParameterError
 
 __all__ = ['SetpointNode', 'main']
 
@@ -89,25 +85,8 @@ class SetpointNode(Node):
 
 
 def main(args=None):
-    """Run setpoint_node until SIGINT or shutdown."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = SetpointNode()
-        executor = make_executor()
-        executor.add_node(node)
-        spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ParameterError, InvalidParameterValueException) as exc:
-        print(f'setpoint_node: refused start-up parameters: {exc}', flush=True)
-        code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run setpoint_node until SIGINT/SIGTERM or shutdown; return the exit code."""
+    return run_node(SetpointNode, 'setpoint_node', args)
 
 
 if __name__ == '__main__':

@@ -31,15 +31,11 @@ loop instead, so an external /clock sets the pace.
 """
 
 import math
-import signal
 import threading
 import time
 
 import rclpy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.duration import Duration
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -59,7 +55,7 @@ from swg_actuator.nodes.node_parameters import SIM_NODE_SCHEMA
 from swg_actuator.nodes.polling import (PolledSubscription, precise_sleep_until,
                                         reduce_timer_slack, set_realtime_priority)
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.nodes.runtime import make_executor, spin
+from swg_actuator.nodes.runtime import run_node
 from swg_actuator.schema import ParameterError
 
 __all__ = ['SimNode', 'main']
@@ -488,38 +484,9 @@ class SimNode(Node):
         self.diag_pub.publish(diag.diagnostic_array(_stamp(self._state_ns(k)), statuses))
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(args=None):
-    """Run sim_node until SIGINT/SIGTERM or shutdown."""
-    # SIGINT/SIGTERM become KeyboardInterrupt here instead of rclpy shutting the
-    # context down from its signal handler: the publishers must stay valid so
-    # stop() can wait for readers (a recorder) to acknowledge the last states.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node = None
-    code = 0
-    try:
-        node = SimNode()
-        node.start()
-        executor = make_executor()
-        executor.add_node(node)
-        spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ParameterError, InvalidParameterValueException) as exc:
-        # A bad params file must stop the node with the reason, not run on defaults.
-        print(f'sim_node: refused start-up parameters: {exc}', flush=True)
-        code = 2
-    finally:
-        if node is not None:
-            node.stop()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Run sim_node until SIGINT/SIGTERM or shutdown; return the exit code."""
+    return run_node(SimNode, 'sim_node', args, own_signals=True)
 
 
 if __name__ == '__main__':
