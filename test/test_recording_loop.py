@@ -1,11 +1,14 @@
-"""The live loop recorded by analyzer_node loses nothing (issue 4: 60 s at 1 kHz).
+"""The live loop recorded by analyzer_node: nothing lost, online and offline lag agree.
 
-sim_node, controller_node, setpoint_node and analyzer_node run as real processes.
-sim_node counts the joint_states it publishes and, on SIGINT, waits for its
-reliable readers to acknowledge the tail before it prints the count; the bag,
-read back by the independent ``rosbags`` library, must hold exactly that many.
+sim_node, controller_node, setpoint_node and analyzer_node run as real processes
+for 60 s at 1 kHz (issue 4).  sim_node counts the joint_states it publishes and,
+on SIGINT, waits for its reliable readers to acknowledge the tail before it
+prints the count; the bag, read back by the independent ``rosbags`` library,
+must hold exactly that many.  The last online ``analysis/phase_lag`` and
+``analyze_bag`` on the same bag must agree within 0.2°.
 """
 
+import json
 import os
 from pathlib import Path
 import re
@@ -13,6 +16,9 @@ import re
 from diagnostic_msgs.msg import DiagnosticArray
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
+from std_msgs.msg import Float64
+
+from swg_actuator.cli.analyze_bag import main as analyze_bag
 
 from ros_harness import NodeProcess, Probe
 
@@ -35,6 +41,7 @@ def test_live_loop_recorded_without_loss(tmp_path):
     bag = tmp_path / 'loop'
     probe = Probe('recording_test_probe')
     diags = probe.collect(DiagnosticArray, '/diagnostics')
+    lags = probe.collect(Float64, 'analysis/phase_lag', lambda m: m.data)
     procs = []
     try:
         ana = NodeProcess('analyzer_node', [
@@ -54,6 +61,7 @@ def test_live_loop_recorded_without_loss(tmp_path):
         target = int(DURATION_S * RATE_HZ)
         probe.spin_until(lambda: _recorded(diags, '/joint_states') >= target,
                          3.0 * DURATION_S, f'{target} recorded joint_states')
+        online_lag = lags[-1]
         for p in procs[:0:-1]:          # setpoint, controller, then sim (prints its count)
             assert p.stop() == 0, p.log()
         match = re.search(r'sim_node: published (\d+) joint_states', sim.log())
@@ -75,3 +83,7 @@ def test_live_loop_recorded_without_loss(tmp_path):
             count += 1
     assert count == published, (count, published)
     assert len(set(stamps)) == count            # no duplicates from re-subscribing
+    assert analyze_bag([str(bag), '--json', str(tmp_path / 'lag.json')]) == 0
+    offline = json.loads((tmp_path / 'lag.json').read_text())['analysis']['sine']
+    assert abs(offline['phase_lag_deg'] - online_lag) <= 0.2, (offline, online_lag)
+    assert 1.0 < online_lag < 10.0               # deg: the nominal gear at 1 Hz lags ~3.3°
