@@ -27,7 +27,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q -ra
 
 lint: $(STAMP)
-	$(PY) -m flake8 swg_actuator test bench
+	$(PY) -m flake8 swg_actuator test bench launch setup.py
 
 bench: $(STAMP)
 	$(PY) bench/run_all.py

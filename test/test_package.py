@@ -56,8 +56,19 @@ def test_core_imports_no_ros():
 
 
 def test_flake8_and_docstrings_clean():
-    targets = [str(ROOT / p) for p in ('swg_actuator', 'test', 'bench', 'setup.py')
+    targets = [str(ROOT / p) for p in ('swg_actuator', 'test', 'bench', 'launch', 'setup.py')
                if (ROOT / p).exists()]
     proc = subprocess.run([sys.executable, '-m', 'flake8', *targets], cwd=ROOT,
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-2000:]
+
+
+def test_launch_file_parses_and_starts_the_four_nodes():
+    """launch/launch_ros are not installable here; check what a Jazzy install will run."""
+    import ast
+    text = (ROOT / 'launch' / 'swg_loop.launch.py').read_text()
+    tree = ast.parse(text)
+    assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
+               for n in tree.body)
+    for exe in EXECUTABLES[:4]:
+        assert f"executable='{exe}'" in text, exe
