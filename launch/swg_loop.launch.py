@@ -4,8 +4,9 @@ Usage (a real ROS 2 Jazzy install)::
 
     ros2 launch swg_actuator swg_loop.launch.py preset:=article_nominal
 
-``preset`` names a gear params file in share/swg_actuator/config/ (generated from the
-parameter schema by ``make presets``).
+``preset`` names a gear params file in share/swg_actuator/config/ and the controller
+params file tuned for it (``controller_<preset>.yaml``), both generated from the
+parameter schemas by ``make presets``.
 """
 
 import os
@@ -25,6 +26,7 @@ def _nodes(context):
         Node(package='swg_actuator', executable='sim_node', name='sim_node',
              parameters=[params], output='screen'),
         Node(package='swg_actuator', executable='controller_node', name='controller_node',
+             parameters=[os.path.join(share, 'config', f'controller_{preset}.yaml')],
              output='screen'),
         Node(package='swg_actuator', executable='setpoint_node', name='setpoint_node',
              parameters=[{'waveform': LaunchConfiguration('waveform').perform(context),

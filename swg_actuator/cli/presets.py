@@ -16,7 +16,8 @@ from typing import Any, Dict, List
 
 import yaml
 
-from swg_actuator.control.parameters import CONTROLLER_SCHEMA, SETPOINT_SCHEMA
+from swg_actuator.control.parameters import (
+    CONTROLLER_PRESETS, CONTROLLER_SCHEMA, SETPOINT_SCHEMA)
 from swg_actuator.model.parameters import GEAR_SCHEMA, PRESETS, preset
 from swg_actuator.nodes.node_parameters import (
     CONTROLLER_NODE_SCHEMA, SETPOINT_NODE_SCHEMA, SIM_NODE_SCHEMA)
@@ -48,6 +49,17 @@ def preset_yaml(name: str) -> str:
     return HEADER.format(path=f'config/{name}.yaml') + body
 
 
+def controller_yaml(name: str) -> str:
+    """Return the controller_node params file that goes with gear preset ``name``."""
+    values = CONTROLLER_SCHEMA.validate(CONTROLLER_PRESETS.get(name, {}))
+    doc = {'controller_node': {'ros__parameters': _nest(values)}}
+    body = yaml.safe_dump(doc, sort_keys=False, allow_unicode=True, width=100)
+    return (HEADER.format(path=f'config/controller_{name}.yaml')
+            .replace('sim_node', 'controller_node')
+            .replace('swg_actuator/model/parameters.py', 'swg_actuator/control/parameters.py')
+            + body)
+
+
 def readme_tables() -> Dict[str, str]:
     """Markdown tables keyed by README marker name."""
     return {
@@ -70,6 +82,8 @@ def _replace_tables(text: str) -> str:
 
 def _planned(config_dir: Path, readme: Path = None) -> Dict[Path, str]:
     files = {config_dir / f'{name}.yaml': preset_yaml(name) for name in PRESETS}
+    files.update({config_dir / f'controller_{name}.yaml': controller_yaml(name)
+                  for name in PRESETS})
     if readme is not None and readme.exists():
         files[readme] = _replace_tables(readme.read_text(encoding='utf-8'))
     return files

@@ -15,7 +15,8 @@ from swg_actuator.control import law
 from swg_actuator.control.signals import signal_vector, WAVEFORMS
 from swg_actuator.schema import ParamSpec, Schema
 
-__all__ = ['CONTROLLER_SCHEMA', 'SETPOINT_SCHEMA', 'gains_vector', 'setpoint_vector']
+__all__ = ['CONTROLLER_SCHEMA', 'SETPOINT_SCHEMA', 'CONTROLLER_PRESETS', 'gains_vector',
+           'setpoint_vector']
 
 CONTROLLER_SCHEMA = Schema('controller_node', (
     ParamSpec('position.kp', 20.0, '1/s', 'Position-loop gain: velocity command per rad of '
@@ -62,6 +63,20 @@ SETPOINT_SCHEMA = Schema('setpoint_node', (
               maximum=1.0e6, exclusive_min=True),
     ParamSpec('rate', 1000.0, 'Hz', 'Setpoint publish rate', minimum=1.0, maximum=5000.0),
 ))
+
+
+#: Controller settings matching each gear preset (entries that differ from the defaults).
+#: ``article_literal``: the output-referred motor inertia is 2.2e-4 kg·m², 6400× lighter
+#: than the nominal reading, so motor-side feedback with the nominal gains would drive a
+#: velocity loop of Kv/J_i ≈ 4.5e5 rad/s through a 1 kHz controller (it chatters at the
+#: torque limit).  Output feedback with K_v = J·ω_v for J = J_i + J_o ≈ 0.284 kg·m² and
+#: ω_v ≈ 60 rad/s tracks a 0.05 rad, 1 Hz sine within 5.3e-4 rad (batch run).
+CONTROLLER_PRESETS = {
+    'article_nominal': {},
+    'article_literal': {'feedback': 'output', 'velocity.kp': 17.0, 'velocity.ki': 300.0,
+                        'position.kp': 20.0},
+    'catalog_piecewise': {},
+}
 
 
 def gains_vector(values: Mapping[str, Any]) -> np.ndarray:
