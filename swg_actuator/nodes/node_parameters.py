@@ -25,6 +25,14 @@ _JOINT_NAMES = (
               'JointState name of the gear output (θ_o, ω_o, T_g)', read_only=True),
 )
 
+#: Shared by the two nodes that run a 1 kHz loop thread.
+_LOOP_THREAD = (
+    ParamSpec('thread_priority', 50, '1',
+              'SCHED_FIFO priority of the loop thread (as ros2_control\'s controller '
+              'manager uses); 0 = normal scheduling; if not permitted the node warns and '
+              'runs with normal scheduling', minimum=0, maximum=99, read_only=True),
+)
+
 SIM_NODE_SCHEMA = Schema('sim_node runtime', (
     ParamSpec('rate', 1000.0, 'Hz',
               'Integration and publish rate; one gear step of 1/rate per period',
@@ -57,11 +65,7 @@ SIM_NODE_SCHEMA = Schema('sim_node runtime', (
     ParamSpec('diagnostics_rate', 2.0, 'Hz',
               'Rate of /diagnostics (plus one message at every level change)',
               minimum=0.1, maximum=100.0),
-    ParamSpec('thread_priority', 50, '1',
-              'SCHED_FIFO priority of the loop thread (as ros2_control\'s controller '
-              'manager uses); 0 = normal scheduling; if not permitted the node warns and '
-              'runs with normal scheduling', minimum=0, maximum=99, read_only=True),
-) + _JOINT_NAMES)
+) + _LOOP_THREAD + _JOINT_NAMES)
 
 CONTROLLER_NODE_SCHEMA = Schema('controller_node runtime', (
     ParamSpec('trigger', 'joint_states', '',
@@ -78,11 +82,7 @@ CONTROLLER_NODE_SCHEMA = Schema('controller_node runtime', (
               'commanding and diagnostics WARN', minimum=0.001, maximum=60.0),
     ParamSpec('diagnostics_rate', 2.0, 'Hz', 'Rate of /diagnostics',
               minimum=0.1, maximum=100.0),
-    ParamSpec('thread_priority', 50, '1',
-              'SCHED_FIFO priority of the loop thread (as ros2_control\'s controller '
-              'manager uses); 0 = normal scheduling; if not permitted the node warns and '
-              'runs with normal scheduling', minimum=0, maximum=99, read_only=True),
-) + _JOINT_NAMES)
+) + _LOOP_THREAD + _JOINT_NAMES)
 
 SETPOINT_NODE_SCHEMA = Schema('setpoint_node runtime', (
     ParamSpec('output_joint', 'output_joint', '',
