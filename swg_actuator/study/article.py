@@ -270,6 +270,10 @@ def run_article(executor: Optional[Executor] = None, workers: Optional[int] = No
                                    f'{t:g}' for t in GREASE_TEMPERATURES))], base)
             s = go('grease_sine', variants, SINE)
             ol = go('grease_open_loop', variants, OPEN_SINE)
+            # A 5 °C grid for the plot: three points per grease hide where Grease A's
+            # lag takes off.
+            go('grease_curve', expand([parse_vary('lubricant=grease_a,grease_b'),
+                                       parse_vary('temperature=-40:70:23')], base), SINE)
             rows = []
             for v, r, o in zip(s.variants, s.results, ol.results):
                 f = r.figures

@@ -16,6 +16,7 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402  (backend must be chosen first)
 
+from swg_actuator.model.parameters import GEAR_SCHEMA  # noqa: E402
 from swg_actuator.study.figures import FIGURE_UNITS  # noqa: E402
 from swg_actuator.study.runner import format_value, SweepResult  # noqa: E402
 
@@ -59,7 +60,8 @@ def plot_figure_vs_parameter(sweep: SweepResult, figure: str, path: str,
             ys = [ys[k] for k in order]
         ax.plot(xs, ys, 'o-', label=key or None)
     unit = FIGURE_UNITS.get(figure, '')
-    ax.set_xlabel(x_name)
+    x_unit = GEAR_SCHEMA[x_name].unit if x_name in GEAR_SCHEMA else ''
+    ax.set_xlabel(f'{x_name} ({x_unit})' if x_unit not in ('', '1') else x_name)
     ax.set_ylabel(f'{figure} ({unit})' if unit else figure)
     ax.set_title(sweep.test.describe(), fontsize=8)
     ax.grid(True, alpha=0.3)
@@ -148,7 +150,8 @@ def article_figures(study, outdir: str) -> List[str]:
         out.append(plot_steps(sw['backlash_limit_cycle'],
                               os.path.join(outdir, 'limit_cycle_vs_backlash.png')))
     if 'grease_sine' in sw:
-        out.append(plot_figure_vs_parameter(sw['grease_sine'], 'phase_lag_deg',
+        out.append(plot_figure_vs_parameter(sw.get('grease_curve', sw['grease_sine']),
+                                            'phase_lag_deg',
                                             os.path.join(outdir, 'phase_lag_vs_temperature.png'),
                                             parameter='temperature'))
     if 'stiffness_chirp' in sw:
