@@ -48,6 +48,10 @@ def test_live_loop_recorded_without_loss(tmp_path):
             '-p', f'bag_path:={bag}', '-p', 'publish_rate:=2.0',
             '-p', 'topics:=[joint_states, joint_commands, setpoint]'], log_dir=tmp_path)
         procs.append(ana)
+        # The recorder is up before the loop starts, as with `ros2 bag record`: sim_node's
+        # 5 s of transient-local history covers discovery, not a recorder started later.
+        probe.spin_until(lambda: any(st.name.endswith('recorder') for a in diags
+                                     for st in a.status), 60.0, 'analyzer_node diagnostics')
         sim = NodeProcess('sim_node', [
             '--params-file', str(ROOT / 'config' / 'article_nominal.yaml'),
             '-p', f'rate:={float(RATE_HZ)}'], log_dir=tmp_path)

@@ -87,14 +87,15 @@ class _Topic:
     """Book-keeping of one recorded topic."""
 
     __slots__ = ('name', 'type', 'sub', 'reliable', 'received', 'lost', 'transient',
-                 'last_source_ns', 'skip_until_ns')
+                 'first_source_ns', 'last_source_ns', 'skip')
 
     def __init__(self, name, type_name):
         self.name, self.type = name, type_name
         self.sub, self.reliable, self.received, self.lost = None, True, 0, 0
         self.transient = False       # subscribed transient-local (publishers keep history)
-        self.last_source_ns = 0      # source stamp of the newest message handled
-        self.skip_until_ns = 0       # after a re-subscription: history already handled
+        self.first_source_ns = 0     # source stamps of the oldest and newest message
+        self.last_source_ns = 0      # handled by the current subscription
+        self.skip = (1, 0)           # after a re-subscription: stamps already handled
 
 
 class AnalyzerNode(Node):
@@ -153,7 +154,7 @@ class AnalyzerNode(Node):
         self._pending = {}
         self._analysis_timer = self.create_timer(1.0 / p('publish_rate').value,
                                                  self._on_analysis_timer)
-        self._graph_timer = self.create_timer(1.0, self._on_graph_timer)
+        self._graph_timer = self.create_timer(0.25, self._on_graph_timer)
         self._flush_timer = self.create_timer(0.25, self._on_flush_timer)
 
     # -- parameters -----------------------------------------------------------------------
@@ -226,8 +227,11 @@ class AnalyzerNode(Node):
         if topic.sub is not None:
             self.destroy_subscription(topic.sub)
             # The new reader is handed the publishers' history again: skip what the
-            # old one already delivered.
-            topic.skip_until_ns = topic.last_source_ns
+            # old one already delivered (a contiguous range, the old reader being
+            # reliable), but keep what is older: that was published before the old
+            # reader matched and is exactly what the history is for.
+            topic.skip = (topic.first_source_ns, topic.last_source_ns)
+            topic.first_source_ns = topic.last_source_ns = 0
         topic.transient = transient
 
         def lost(info, topic=topic):
@@ -242,11 +246,15 @@ class AnalyzerNode(Node):
 
     def _on_raw(self, topic, kind, data, info):
         sub = topic.sub
-        for _ in range(_BATCH):
+        for n in range(_BATCH):
             src = info.get('source_timestamp', 0)
-            if not src or src > topic.skip_until_ns:   # else: seen before re-subscribing
+            if not (topic.skip[0] <= src <= topic.skip[1]):   # else seen before re-subscribing
+                if src and not topic.first_source_ns:
+                    topic.first_source_ns = src
                 topic.last_source_ns = max(topic.last_source_ns, src)
                 self._handle(topic, kind, data, info)
+            if n == _BATCH - 1:
+                return          # the executor calls again for what is still queued
             # drain the queue in this callback (same take call the executor makes)
             with sub.handle:
                 nxt = sub.handle.take_message(sub.msg_type, True)

@@ -66,11 +66,11 @@ _SIDES = {-1: 'negative flank', 0: 'in backlash gap', 1: 'positive flank'}
 # acknowledged once its history is full, and Python readers on a loaded machine
 # stall for 10–25 ms now and then (measured).
 _QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-# State topics also keep 2 s for late joiners (transient local): a recorder that
+# State topics also keep 5 s for late joiners (transient local): a recorder that
 # discovers sim_node a moment after it started still gets every state from the
 # first one, so a bag's count can equal the published count.  Volatile readers
 # (the controller, `ros2 topic echo`) match as usual and get only new samples.
-_STATE_QOS = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+_STATE_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
