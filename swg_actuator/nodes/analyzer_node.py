@@ -7,8 +7,10 @@ BagWriter` untouched; ``setpoint`` and ``joint_states`` are also deserialized in
 ``/diagnostics``.
 """
 
+from contextlib import ExitStack
 import importlib
 import sys
+import threading
 import time
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -26,6 +28,7 @@ from std_msgs.msg import Float64
 
 from ..analysis.online import OnlineAnalyzer
 from ..bag.writer import BagWriteError, BagWriter, default_bag_path
+from .polling import NeverScheduled
 from .runtime import run_node
 
 __all__ = ['AnalyzerNode', 'main', 'DEFAULT_TOPICS', 'KNOWN_TYPES']
@@ -50,8 +53,8 @@ KNOWN_TYPES = {
 # 1 kHz joint_states: a 5 s queue rides out a slow disk flush or a CPU-starved second
 # without the middleware overwriting unread samples (keep_last).
 _DEPTH = 5000
-# Messages taken per executor wake-up: rclpy's executor costs ~100 µs per callback, so
-# each callback drains what is already queued instead of returning to the wait set.
+# Messages the recorder thread takes from one subscription per wake-up, so that one
+# busy topic (a 5000-deep history replay) cannot hold the others back for long.
 _BATCH = 500
 
 
@@ -114,6 +117,16 @@ class AnalyzerNode(Node):
             window_periods=p('window_periods').value,
             excitation_frequency=p('excitation_frequency').value,
             ratio=p('ratio').value or 80.0)
+        # The recorder thread takes messages straight from the subscriptions (as
+        # sim_node's loop does): through the executor every 1 kHz message costs a
+        # wait-set rebuild over all of the node's entities (measured: 126 % CPU at
+        # 2000 msg/s, 73 % with the thread).  _sub_lock guards the subscription set,
+        # _analysis_lock the online analyzer shared with the analysis timer.
+        self._sub_lock = threading.Lock()
+        self._analysis_lock = threading.Lock()
+        self._never = NeverScheduled()
+        self._running = True
+        self._thread = None
         self._t0_ns = None
         self._sim_time = self.get_parameter('use_sim_time').value
         self._gaps = 0
@@ -214,6 +227,10 @@ class AnalyzerNode(Node):
             i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
 
     def _subscribe(self, topic, reliable=True):
+        with self._sub_lock:
+            self._subscribe_locked(topic, reliable)
+
+    def _subscribe_locked(self, topic, reliable):
         # Durability follows the publishers, as rosbag2 does: transient local when
         # every publisher keeps history (sim_node's state topics do), so what was
         # published before this reader matched is still delivered; volatile otherwise,
@@ -237,30 +254,58 @@ class AnalyzerNode(Node):
         def lost(info, topic=topic):
             topic.lost += info.total_count_change
 
-        kind = self._analysis_names.get(topic.name)
         topic.sub = self.create_subscription(
-            _msg_class(topic.type), topic.name,
-            lambda data, info, t=topic, k=kind: self._on_raw(t, k, data, info), qos, raw=True,
+            _msg_class(topic.type), topic.name, lambda data: None, qos, raw=True,
+            callback_group=self._never,
             event_callbacks=SubscriptionEventCallbacks(message_lost=lost))
         topic.reliable = reliable
 
-    def _on_raw(self, topic, kind, data, info):
-        sub = topic.sub
-        for n in range(_BATCH):
+    # -- recorder thread ------------------------------------------------------------------
+    def start(self):
+        """Start the recorder thread (run_node calls it before spinning)."""
+        self._thread = threading.Thread(target=self._run_recorder, name='recorder',
+                                        daemon=True)
+        self._thread.start()
+
+    def _run_recorder(self):
+        wait_set, size = None, -1
+        while self._running:
+            with self._sub_lock:
+                subs = [(t, t.sub) for t in self._topics.values() if t.sub is not None]
+                try:
+                    with ExitStack() as stack:
+                        for _, sub in subs:
+                            stack.enter_context(sub.handle)
+                        stack.enter_context(self.context.handle)
+                        if size != len(subs):
+                            wait_set = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0,
+                                                      self.context.handle)
+                            size = len(subs)
+                        wait_set.clear_entities()
+                        for _, sub in subs:
+                            wait_set.add_subscription(sub.handle)
+                        wait_set.wait(50_000_000)          # ns: wake to see _running
+                    for topic, sub in subs:
+                        self._drain(topic, sub)
+                except Exception:
+                    if self.context.ok() and self._running:
+                        raise
+                    return                                 # shutting down
+
+    def _drain(self, topic, sub):
+        kind = self._analysis_names.get(topic.name)
+        for _ in range(_BATCH):
+            with sub.handle:
+                item = sub.handle.take_message(sub.msg_type, True)
+            if item is None:
+                return
+            data, info = item
             src = info.get('source_timestamp', 0)
             if not (topic.skip[0] <= src <= topic.skip[1]):   # else seen before re-subscribing
                 if src and not topic.first_source_ns:
                     topic.first_source_ns = src
                 topic.last_source_ns = max(topic.last_source_ns, src)
                 self._handle(topic, kind, data, info)
-            if n == _BATCH - 1:
-                return          # the executor calls again for what is still queued
-            # drain the queue in this callback (same take call the executor makes)
-            with sub.handle:
-                nxt = sub.handle.take_message(sub.msg_type, True)
-            if nxt is None:
-                return
-            data, info = nxt
 
     def _handle(self, topic, kind, data, info):
         topic.received += 1
@@ -288,6 +333,10 @@ class AnalyzerNode(Node):
             self._close_writer()
 
     def _feed(self, kind, msg):
+        with self._analysis_lock:
+            self._feed_locked(kind, msg)
+
+    def _feed_locked(self, kind, msg):
         stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         if self._t0_ns is None:
             self._t0_ns = stamp
@@ -384,7 +433,8 @@ class AnalyzerNode(Node):
         if not self.context.ok():
             return
         t_start = time.perf_counter()
-        result = self.analyzer.update()
+        with self._analysis_lock:
+            result = self.analyzer.update()
         status = DiagnosticStatus(name='analyzer_node: analysis', hardware_id='swg_actuator')
         status.level = DiagnosticStatus.OK
         values = []
@@ -451,7 +501,15 @@ class AnalyzerNode(Node):
                 self._write_error = str(exc)
 
     def stop(self):
-        """Close the bag before the node is destroyed (called by run_node)."""
+        """Stop the recorder thread, record what is still queued, close the bag."""
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(2.0)
+        if self.context.ok():
+            with self._sub_lock:
+                for t in self._topics.values():
+                    if t.sub is not None:
+                        self._drain(t, t.sub)
         self.close_bag()
 
     def close_bag(self):
@@ -468,7 +526,7 @@ class AnalyzerNode(Node):
 
 def main(args=None):
     """Run analyzer_node until SIGINT/SIGTERM, then close the bag completely."""
-    return run_node(AnalyzerNode, 'analyzer_node', args)
+    return run_node(AnalyzerNode, 'analyzer_node', args, own_signals=True)
 
 
 if __name__ == '__main__':

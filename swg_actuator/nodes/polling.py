@@ -19,7 +19,7 @@ import time
 from rclpy.callback_groups import CallbackGroup
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-__all__ = ['PolledSubscription', 'precise_sleep_until', 'reduce_timer_slack',
+__all__ = ['PolledSubscription', 'NeverScheduled', 'precise_sleep_until', 'reduce_timer_slack',
            'set_realtime_priority']
 
 
@@ -34,6 +34,10 @@ class _NeverScheduled(CallbackGroup):
 
     def ending_execution(self, entity):
         pass
+
+
+#: Public name: nodes that poll several subscriptions themselves (analyzer_node) use it.
+NeverScheduled = _NeverScheduled
 
 
 class PolledSubscription:
