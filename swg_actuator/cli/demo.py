@@ -126,10 +126,11 @@ def main(argv=None):
 
     def stamp(m):
         return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
-    probe.create_subscription(JointState, '/joint_states', lambda m: states.append(
-        (stamp(m), m.position[1], m.effort[0])), qos)
-    probe.create_subscription(JointState, '/setpoint', lambda m: setpoints.append(
-        (stamp(m), m.position[0])), qos)
+    loop_subs = [
+        probe.create_subscription(JointState, '/joint_states', lambda m: states.append(
+            (stamp(m), m.position[1], m.effort[0])), qos),
+        probe.create_subscription(JointState, '/setpoint', lambda m: setpoints.append(
+            (stamp(m), m.position[0])), qos)]
     probe.create_subscription(Float64, '/analysis/phase_lag', lambda m: lags.append(m.data), 10)
 
     def on_diag(arr):
@@ -161,6 +162,11 @@ def main(argv=None):
                          f'dead nodes: {dead() or "none"}; logs in {log_dir}/')
         else:
             print(f'demo: loop closed, running {args.duration:g} s ...', flush=True)
+            if 'analyzer_node' in procs:
+                # The recorder has it all; on 2 cores a fifth process taking every
+                # 1 kHz message costs the loop its margin (overruns, command stalls).
+                for sub in loop_subs:
+                    probe.destroy_subscription(sub)
             t_end = time.monotonic() + args.duration
             spin_until(lambda: time.monotonic() > t_end, args.duration + 5)
             if dead():
@@ -186,7 +192,26 @@ def main(argv=None):
                     bag if 'analyzer_node' in procs else None)
 
 
+def _from_bag(bag):
+    """(states, setpoints) as the probe would have collected them, read from the bag."""
+    from swg_actuator.bag.reader import BagReader
+
+    def stamp(m):
+        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+    states, setpoints = [], []
+    with BagReader(bag) as reader:
+        for m in reader.messages(topics=['/joint_states', '/setpoint']):
+            msg = m.message
+            if m.topic == '/joint_states':
+                states.append((stamp(msg), msg.position[1], msg.effort[0]))
+            else:
+                setpoints.append((stamp(msg), msg.position[0]))
+    return sorted(states), sorted(setpoints)
+
+
 def _summary(args, states, setpoints, lags, rtf, bag):
+    if bag is not None and bag.exists():
+        states, setpoints = _from_bag(bag)
     st = np.array(states)
     sp = np.array(setpoints)
     start = sp[0, 0] + 0.5 + 1.0 / args.frequency   # after start_delay and one period
@@ -198,7 +223,8 @@ def _summary(args, states, setpoints, lags, rtf, bag):
     err = ref - out
     lag = phase_lag_deg(t - t[0], ref, out, args.frequency)
     print('demo: results')
-    print(f'  joint_states received   {len(st)} ({len(st) / (st[-1, 0] - st[0, 0]):.0f} /s)')
+    source = 'in the bag' if bag is not None and bag.exists() else 'received'
+    print(f'  joint_states {source:<10s} {len(st)} ({len(st) / (st[-1, 0] - st[0, 0]):.0f} /s)')
     print(f'  tracking error          RMS {np.sqrt(np.mean(err ** 2)):.3e} rad, '
           f'max {np.max(np.abs(err)):.3e} rad (sine {args.amplitude:g} rad, '
           f'{args.frequency:g} Hz)')
