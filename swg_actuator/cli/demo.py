@@ -214,7 +214,9 @@ def _summary(args, states, setpoints, lags, rtf, bag):
         states, setpoints = _from_bag(bag)
     st = np.array(states)
     sp = np.array(setpoints)
-    start = sp[0, 0] + 0.5 + 1.0 / args.frequency   # after start_delay and one period
+    # After start_delay and one period, counted from when both streams exist (the
+    # setpoint may start well before sim_node is up).
+    start = max(sp[0, 0], st[0, 0]) + 0.5 + 1.0 / args.frequency
     keep = st[:, 0] >= start
     if keep.sum() < 100:
         return _fail('too few joint_states after the start of the sine')

@@ -1,0 +1,23 @@
+"""`make demo`'s job, shortened: the four nodes close the loop, a bag is written, lag printed."""
+
+from pathlib import Path
+import re
+import subprocess
+import sys
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_demo_runs_the_loop_and_prints_the_phase_lag(tmp_path):
+    proc = subprocess.run([sys.executable, '-m', 'swg_actuator.cli.demo', '--duration', '6'],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=240)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0, out
+    lag = re.search(r'phase lag \(sine fit\)\s+([-\d.]+) deg', out)
+    online = re.search(r'analyzer phase lag\s+([-\d.]+) deg', out)
+    bag = re.search(r'^\s+bag\s+(\S+)$', out, re.MULTILINE)
+    assert lag and online and bag, out
+    # The nominal gear at 1 Hz lags about 3.3° (batch core: 3.10° after 2 s of settling).
+    assert 1.0 < float(lag.group(1)) < 8.0, out
+    assert abs(float(lag.group(1)) - float(online.group(1))) < 1.5, out
+    assert (tmp_path / bag.group(1) / 'metadata.yaml').is_file(), out
