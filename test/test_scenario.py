@@ -7,7 +7,8 @@ gear                   scenario                                    tolerance
 =====================  ==========================================  =========
 article_nominal        2 s sine 0.05 rad 2 Hz, backlash impacts    1e-6
 article_nominal        2 s step 0.05 rad                           1e-6
-article_literal        0.5 s sine 0.05 rad 2 Hz (stiff, J_i/6400)  1e-6
+article_literal        1 s sine 0.05 rad 2 Hz (stiff, J_i/6400,    1e-6
+                       its own controller preset)
 catalog_piecewise      1 s sine (K1/K2/K3, Coulomb/Stribeck,       1e-6
                        Dahl hysteresis, ripple, TE)
 =====================  ==========================================  =========
@@ -15,22 +16,27 @@ catalog_piecewise      1 s sine (K1/K2/K3, Coulomb/Stribeck,       1e-6
 The reference (:mod:`swg_actuator.model.reference`) runs the same
 zero-order-hold controller timing with scipy DOP853 at rtol 1e-11.  The
 controller is the batch kernel's own law, so both see the same commands as
-long as the states agree.  Also: the mesh damper never pulls separating teeth
+long as the states agree.  Each gear runs with its controller preset
+(:data:`CONTROLLER_PRESETS`): with the nominal motor-side gains the literal
+gear's velocity loop chatters at the torque limit, a chaotic run in which
+round-off differences grow to 0.17 rad and no two integrators agree.  Also: the mesh damper never pulls separating teeth
 together along a closed-loop run with impacts.
 """
 
 import numpy as np
 import pytest
 
+from swg_actuator.control.parameters import CONTROLLER_PRESETS
 from swg_actuator.model.parameters import preset
 from swg_actuator.model.reference import simulate_reference
 from swg_actuator.scenario import COLUMNS, Scenario, simulate, simulate_many
 
 
-def _sine(duration, frequency=2.0):
+def _sine(duration, frequency=2.0, gear='article_nominal'):
     return Scenario(duration=duration, dt=1e-3,
                     setpoint={'waveform': 'sine', 'amplitude': 0.05, 'frequency': frequency,
-                              'start_delay': 0.1})
+                              'start_delay': 0.1},
+                    controller=dict(CONTROLLER_PRESETS[gear]))
 
 
 CASES = [
@@ -38,7 +44,7 @@ CASES = [
     ('article_nominal', Scenario(duration=2.0, dt=1e-3,
                                  setpoint={'waveform': 'step', 'amplitude': 0.05,
                                            'start_delay': 0.1}), 1e-6),
-    ('article_literal', _sine(0.5), 1e-6),
+    ('article_literal', _sine(1.0, gear='article_literal'), 1e-6),
     ('catalog_piecewise', _sine(1.0), 1e-6),
 ]
 
@@ -53,6 +59,8 @@ def test_fast_integrator_matches_reference(name, scenario, tol):
     # The run must exercise the backlash: teeth change flank or leave contact.
     assert ref.stats['events'] >= 10
     assert np.ptp(ref.output_angle) > 0.05
+    # Not pinned at the torque limit: a chattering run tests chaos, not accuracy.
+    assert np.abs(ref.motor_torque).max() < values['motor.torque_limit']
     err = np.abs(fast.output_angle - ref.output_angle).max()
     assert err <= tol, f'{name}: max |θ_o error| = {err:.3g} rad > {tol:g}'
     # Motor angle (output-referred) to the same tolerance.
