@@ -19,8 +19,9 @@ controller is the batch kernel's own law, so both see the same commands as
 long as the states agree.  Each gear runs with its controller preset
 (:data:`CONTROLLER_PRESETS`): with the nominal motor-side gains the literal
 gear's velocity loop chatters at the torque limit, a chaotic run in which
-round-off differences grow to 0.17 rad and no two integrators agree.  Also: the mesh damper never pulls separating teeth
-together along a closed-loop run with impacts.
+round-off differences grow to 0.17 rad and no two integrators agree.
+Also: the mesh damper never pulls separating teeth together along a
+closed-loop run with impacts.
 """
 
 import numpy as np
