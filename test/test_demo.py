@@ -13,11 +13,15 @@ def test_demo_runs_the_loop_and_prints_the_phase_lag(tmp_path):
                           cwd=tmp_path, capture_output=True, text=True, timeout=240)
     out = proc.stdout + proc.stderr
     assert proc.returncode == 0, out
-    lag = re.search(r'phase lag \(sine fit\)\s+([-\d.]+) deg', out)
+    lag = re.search(r'phase lag \(settled\)\s+([-\d.]+) deg', out)
+    tail = re.search(r'phase lag \(last 5 per.\)\s+([-\d.]+) deg', out)
     online = re.search(r'analyzer phase lag\s+([-\d.]+) deg', out)
     bag = re.search(r'^\s+bag\s+(\S+)$', out, re.MULTILINE)
-    assert lag and online and bag, out
+    assert lag and tail and online and bag, out
     # The nominal gear at 1 Hz lags about 3.3° (batch core: 3.10° after 2 s of settling).
     assert 1.0 < float(lag.group(1)) < 8.0, out
-    assert abs(float(lag.group(1)) - float(online.group(1))) < 1.5, out
+    # Same window as the online analyzer (its last figure is ≤ 0.5 s older); the
+    # 0.2° agreement on one record is test_recording_loop's, this one only says
+    # the demo reports what the analyzer saw.
+    assert abs(float(tail.group(1)) - float(online.group(1))) < 0.5, out
     assert (tmp_path / bag.group(1) / 'metadata.yaml').is_file(), out

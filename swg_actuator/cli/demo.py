@@ -12,7 +12,6 @@ Run: ``make demo`` or ``python -m swg_actuator.cli.demo [--duration 10]``.
 
 import argparse
 import importlib
-import math
 import os
 from pathlib import Path
 import signal
@@ -22,32 +21,11 @@ import time
 
 import numpy as np
 
-__all__ = ['main', 'fit_sine', 'phase_lag_deg']
+from swg_actuator.model.parameters import preset, PRESETS
+
+__all__ = ['main']
 
 NODES = ('sim_node', 'controller_node', 'setpoint_node')
-
-
-def fit_sine(t, y, frequency):
-    """Least-squares fit y ≈ a·sin ωt + b·cos ωt + c; return (amplitude, phase rad).
-
-    Examples
-    --------
-    >>> t = np.linspace(0.0, 2.0, 2001)
-    >>> amp, ph = fit_sine(t, 0.3 * np.sin(2 * np.pi * t - 0.2), 1.0)
-    >>> round(amp, 6), round(ph, 6)
-    (0.3, -0.2)
-    """
-    w = 2.0 * math.pi * frequency
-    basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
-    (a, b, _), *_ = np.linalg.lstsq(basis, y, rcond=None)
-    return math.hypot(a, b), math.atan2(b, a)
-
-
-def phase_lag_deg(t, reference, response, frequency):
-    """Phase lag of ``response`` behind ``reference`` (degrees, positive = lagging)."""
-    _, p_ref = fit_sine(t, reference, frequency)
-    _, p_out = fit_sine(t, response, frequency)
-    return math.degrees((p_ref - p_out + math.pi) % (2.0 * math.pi) - math.pi)
 
 
 def _analyzer_available():
@@ -81,7 +59,8 @@ def main(argv=None):
     ap.add_argument('--duration', type=float, default=10.0, help='seconds of loop (10)')
     ap.add_argument('--frequency', type=float, default=1.0, help='sine frequency, Hz (1)')
     ap.add_argument('--amplitude', type=float, default=0.05, help='sine amplitude, rad')
-    ap.add_argument('--preset', default='article_nominal', help='config/<preset>.yaml')
+    ap.add_argument('--preset', default='article_nominal', choices=sorted(PRESETS),
+                    help='gear preset, config/<preset>.yaml (article_nominal)')
     ap.add_argument('--no-analyzer', action='store_true', help='do not start analyzer_node')
     args = ap.parse_args(argv)
 
@@ -128,7 +107,7 @@ def main(argv=None):
         return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
     loop_subs = [
         probe.create_subscription(JointState, '/joint_states', lambda m: states.append(
-            (stamp(m), m.position[1], m.effort[0])), qos),
+            (stamp(m), m.position[0], m.position[1], m.effort[0])), qos),
         probe.create_subscription(JointState, '/setpoint', lambda m: setpoints.append(
             (stamp(m), m.position[0])), qos)]
     probe.create_subscription(Float64, '/analysis/phase_lag', lambda m: lags.append(m.data), 10)
@@ -157,7 +136,7 @@ def main(argv=None):
         return True
     code = 0
     try:
-        if not spin_until(lambda: any(s[2] != 0.0 for s in states) and setpoints, 60.0):
+        if not spin_until(lambda: any(s[3] != 0.0 for s in states) and setpoints, 60.0):
             code = _fail('the loop did not close within 60 s (no motor torque or setpoint); '
                          f'dead nodes: {dead() or "none"}; logs in {log_dir}/')
         else:
@@ -192,45 +171,58 @@ def main(argv=None):
                     bag if 'analyzer_node' in procs else None)
 
 
-def _from_bag(bag):
-    """(states, setpoints) as the probe would have collected them, read from the bag."""
-    from swg_actuator.bag.reader import BagReader
-
-    def stamp(m):
-        return m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
-    states, setpoints = [], []
-    with BagReader(bag) as reader:
-        for m in reader.messages(topics=['/joint_states', '/setpoint']):
-            msg = m.message
-            if m.topic == '/joint_states':
-                states.append((stamp(msg), msg.position[1], msg.effort[0]))
-            else:
-                setpoints.append((stamp(msg), msg.position[0]))
-    return sorted(states), sorted(setpoints)
+def _records(states, setpoints, bag):
+    """(t_sp, sp, t_js, θ_m, θ_o) in seconds from the first stamp: bag if any, else probe."""
+    if bag is not None and bag.exists():
+        from swg_actuator.bag.reader import BagReader
+        from swg_actuator.cli.analyze_bag import load_loop
+        with BagReader(bag) as reader:
+            d, _ = load_loop(reader, '/setpoint', '/joint_states')
+        if d is None:
+            return None
+        return d.t_sp, d.sp, d.t_js, d.theta_m, d.theta_o
+    if len(states) < 2 or len(setpoints) < 2:
+        return None
+    st = np.array(sorted(states))
+    sp = np.array(sorted(setpoints))
+    t0 = min(st[0, 0], sp[0, 0])
+    return sp[:, 0] - t0, sp[:, 1], st[:, 0] - t0, st[:, 1], st[:, 2]
 
 
 def _summary(args, states, setpoints, lags, rtf, bag):
-    if bag is not None and bag.exists():
-        states, setpoints = _from_bag(bag)
-    st = np.array(states)
-    sp = np.array(setpoints)
-    # After start_delay and one period, counted from when both streams exist (the
-    # setpoint may start well before sim_node is up).
-    start = max(sp[0, 0], st[0, 0]) + 0.5 + 1.0 / args.frequency
-    keep = st[:, 0] >= start
+    """Print the loop's figures with the analysis core (as ``analyze_bag`` does)."""
+    from swg_actuator.analysis.loop import sine_figures
+    rec = _records(states, setpoints, bag)
+    if rec is None:
+        return _fail('no setpoint/joint_states record to analyse')
+    t_sp, sp, t_js, theta_m, theta_o = rec
+    # Settled part: from when both streams exist (the setpoint may start well before
+    # sim_node is up), after the sine's start_delay and two periods of excitation.
+    start = max(t_sp[0], t_js[0]) + 0.5 + 2.0 / args.frequency
+    keep = t_js >= start
     if keep.sum() < 100:
-        return _fail('too few joint_states after the start of the sine')
-    t, out = st[keep, 0], st[keep, 1]
-    ref = np.interp(t, sp[:, 0], sp[:, 1])
-    err = ref - out
-    lag = phase_lag_deg(t - t[0], ref, out, args.frequency)
+        return _fail('too few joint_states after the start of the sine; run longer '
+                     f'(--duration, now {args.duration:g} s)')
+    ratio = preset(args.preset)['gear.ratio']
+    whole = sine_figures(t_sp[t_sp >= start], sp[t_sp >= start], t_js[keep], theta_o[keep],
+                         args.frequency, theta_m=theta_m[keep], ratio=ratio)
+    # The online analyzer's window: the last window_periods (5) periods.
+    last = t_js[-1] - 5.0 / args.frequency
+    tail = sine_figures(t_sp[t_sp >= last], sp[t_sp >= last], t_js[t_js >= last],
+                        theta_o[t_js >= last], args.frequency)
+    err = np.interp(t_js[keep], t_sp, sp) - theta_o[keep]
     print('demo: results')
     source = 'in the bag' if bag is not None and bag.exists() else 'received'
-    print(f'  joint_states {source:<10s} {len(st)} ({len(st) / (st[-1, 0] - st[0, 0]):.0f} /s)')
+    print(f'  joint_states {source:<10s} {t_js.size} ({t_js.size / np.ptp(t_js):.0f} /s)')
     print(f'  tracking error          RMS {np.sqrt(np.mean(err ** 2)):.3e} rad, '
           f'max {np.max(np.abs(err)):.3e} rad (sine {args.amplitude:g} rad, '
           f'{args.frequency:g} Hz)')
-    print(f'  phase lag (sine fit)    {lag:.2f} deg')
+    if whole is not None:
+        print(f'  phase lag (settled)     {whole.phase_lag_deg:.2f} deg over '
+              f'{whole.periods:.0f} periods, gain {whole.amplitude_ratio_db:+.2f} dB, '
+              f'across the gear {whole.gear_lag_deg:.3f} deg')
+    if tail is not None:
+        print(f'  phase lag (last 5 per.) {tail.phase_lag_deg:.2f} deg')
     if lags:
         print(f'  analyzer phase lag      {lags[-1]:.2f} deg (analysis/phase_lag)')
     if rtf:
