@@ -55,3 +55,21 @@ def test_classify_setpoints():
     assert w == 'sine' and f == pytest.approx(1.5, rel=1e-4)
     chirp = np.sin(2 * np.pi * (0.5 * t + 2.0 * t ** 2))
     assert classify_setpoint(t, chirp)[0] == 'other'
+
+
+def test_sparse_state_window_gives_figures_not_an_error():
+    # The cold start of make demo: the setpoint has run for seconds while only a
+    # handful of joint_states (spread over more than a period) have arrived.  The
+    # 1 ms median spacing allows 10 harmonics, 10 samples cannot carry them.
+    t_sp = np.arange(0.0, 3.0, 1e-3)
+    ref, _, _, _ = synthetic(t_sp, f=1.0)
+    t_js = np.concatenate([[1.6, 1.8, 2.0, 2.2, 2.4], 2.9 + 1e-3 * np.arange(5)])
+    ref_js, mot, out, tq = synthetic(t_js, f=1.0, lag_deg=10.0)
+    a = OnlineAnalyzer(window_periods=5, excitation_frequency=1.0, ratio=80.0)
+    for ti, r in zip(t_sp, ref):
+        a.add_setpoint(ti, r)
+    for i in range(t_js.size):
+        a.add_state(t_js[i], mot[i], out[i], tq[i])
+    res = a.update()
+    assert res.waveform == 'sine'
+    assert res.sine.phase_lag_deg == pytest.approx(10.0, abs=1e-6)

@@ -109,7 +109,11 @@ def sine_figures(t_sp, sp, t_js, theta_o, frequency, theta_m=None, torque=None, 
     s_js = (t_js >= t0) & (t_js <= t1)
     if np.count_nonzero(s_sp) < 8 or np.count_nonzero(s_js) < 8:
         return None
-    n_h = max_harmonics(t_js[s_js], frequency, harmonics)
+    # Below Nyquist, and no more harmonics than the samples can determine
+    # (2 per harmonic, plus offset and fundamental): a sparse window (a stream
+    # just starting, a gap) gets fewer harmonics, not an error.
+    n_h = min(max_harmonics(t_js[s_js], frequency, harmonics),
+              (np.count_nonzero(s_js) - 2) // 2)
     f_ref = fit_sine(t_sp[s_sp], sp[s_sp], frequency)
     f_out = fit_sine(t_js[s_js], theta_o[s_js], frequency, n_h)
     gear_lag = None

@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter_client import AsyncParameterClient
@@ -124,6 +125,7 @@ class AnalyzerNode(Node):
         # _analysis_lock the online analyzer shared with the analysis timer.
         self._sub_lock = threading.Lock()
         self._analysis_lock = threading.Lock()
+        self._analysis_failures = 0
         self._never = NeverScheduled()
         self._running = True
         self._thread = None
@@ -433,12 +435,24 @@ class AnalyzerNode(Node):
         if not self.context.ok():
             return
         t_start = time.perf_counter()
+        failure = None
         with self._analysis_lock:
-            result = self.analyzer.update()
+            try:
+                result = self.analyzer.update()
+            except (ValueError, np.linalg.LinAlgError) as exc:
+                # A window the analysis cannot use (too sparse, degenerate) is
+                # reported, never fatal: the recorder must keep running.
+                result, failure = None, str(exc)
+                self._analysis_failures += 1
+                self.get_logger().warn(f'analysis skipped: {exc}',
+                                       throttle_duration_sec=5.0)
         status = DiagnosticStatus(name='analyzer_node: analysis', hardware_id='swg_actuator')
         status.level = DiagnosticStatus.OK
-        values = []
-        if result is None:
+        values = [_kv('analysis_failures', self._analysis_failures)]
+        if failure is not None:
+            status.level = DiagnosticStatus.WARN
+            status.message = f'analysis skipped: {failure}'
+        elif result is None:
             status.level = DiagnosticStatus.WARN
             status.message = 'waiting for setpoint and joint_states'
         else:
