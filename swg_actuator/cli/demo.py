@@ -213,7 +213,10 @@ def _summary(args, states, setpoints, lags, rtf, bag):
     err = np.interp(t_js[keep], t_sp, sp) - theta_o[keep]
     print('demo: results')
     source = 'in the bag' if bag is not None and bag.exists() else 'received'
-    print(f'  joint_states {source:<10s} {t_js.size} ({t_js.size / np.ptp(t_js):.0f} /s)')
+    period = np.diff(t_js)
+    gaps = int(np.count_nonzero(period > 2.0 * np.median(period)))
+    print(f'  joint_states {source:<10s} {t_js.size} at {1.0 / np.median(period):.0f} Hz, '
+          f'{gaps} gap{"s" if gaps != 1 else ""} over {np.ptp(t_js):.1f} s')
     print(f'  tracking error          RMS {np.sqrt(np.mean(err ** 2)):.3e} rad, '
           f'max {np.max(np.abs(err)):.3e} rad (sine {args.amplitude:g} rad, '
           f'{args.frequency:g} Hz)')
