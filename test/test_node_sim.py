@@ -249,3 +249,38 @@ def test_use_sim_time_follows_external_clock(probe, tmp_path):
         probe.node.destroy_timer(timer)
         node.stop()
         probe.drop_subscriptions()
+
+
+def test_stalls_resynchronise_the_stamps_to_the_clock(probe, tmp_path):
+    """After a stall longer than max_catch_up the states are stamped when published.
+
+    The process is stopped (SIGSTOP) five times for 0.3 s.  Each stall is a slip:
+    sim_node moves its time base instead of integrating 300 steps at once.  The
+    stamps must follow: the DDS source timestamp (publication instant) minus the
+    header stamp stays well under a period.  Shifting t_0 by whole periods left
+    each slip's fraction of a period in the stamps (0–1 ms, summing over slips).
+    """
+    import signal
+    import time
+    node = NodeProcess('sim_node', ['-r', '__ns:=/stall'], log_dir=tmp_path)
+    states = []
+    probe._subs.append(probe.node.create_subscription(
+        JointState, '/stall/joint_states',
+        lambda m, info: states.append((stamp_ns(m.header.stamp), info['source_timestamp'])),
+        5000))
+    try:
+        probe.spin_until(lambda: len(states) > 500, 20.0, 'joint_states of /stall')
+        for _ in range(5):
+            node.proc.send_signal(signal.SIGSTOP)
+            time.sleep(0.3)
+            node.proc.send_signal(signal.SIGCONT)
+            probe.spin_for(0.4)
+        n = len(states)
+        probe.spin_until(lambda: len(states) > n + 1000, 10.0, '1 s after the stalls')
+    finally:
+        node.stop()
+    stamps = [s for s, _ in states]
+    gaps = sum(1 for a, b in zip(stamps, stamps[1:]) if b - a > 100_000_000)
+    assert gaps >= 5, f'{gaps} slips seen, expected one per stall'
+    late = sorted((src - st) * 1e-6 for st, src in states[-1000:])
+    assert late[len(late) // 2] < 0.6, f'median lateness {late[len(late) // 2]:.3f} ms'

@@ -144,10 +144,6 @@ class SimNode(Node):
         # the first periods, which would otherwise all be overruns.
         GearSimulator(self.sim.values).step(0.0, 0.0, self.dt)
         self.sim.deflection()
-        if not self.sim_clock:
-            self.t0_ns = self.get_clock().now().nanoseconds
-        self.base = (time.monotonic_ns(), 0)
-        self._publish_state()
         self.external_clock = external_clock
         self.get_logger().info(
             f'{self.rate:g} Hz, clock_mode {v["clock_mode"]}'
@@ -157,6 +153,10 @@ class SimNode(Node):
 
     def start(self):
         """Start the loop: a thread, or a node-clock timer when /clock comes from outside."""
+        # t_0 and m_0 are taken here, not at construction, so the first periods
+        # are not a catch-up burst of states stamped in the past.
+        self._anchor(0)
+        self._publish_state()
         if self.external_clock:
             self.tick_timer = self.create_timer(self.dt, self._on_tick)
         else:
@@ -220,6 +220,18 @@ class SimNode(Node):
         scale = self.time_scale if self.sim_clock else 1.0
         return base_k + int((time.monotonic_ns() - base_ns) * 1e-9 * scale * self.rate)
 
+    def _anchor(self, k: int) -> None:
+        """Make step ``k`` due now: deadline m_k and (wall clock) stamp t_k = now.
+
+        Used at start and after a slip.  Re-reading the clock for the stamps too
+        (rather than shifting t_0 by whole periods) keeps each state stamped
+        when it is published; a slip would otherwise leave the stamps up to a
+        period behind, and the offsets of successive slips add up.
+        """
+        self.base = (time.monotonic_ns(), k)
+        if not self.sim_clock:
+            self.t0_ns = self.get_clock().now().nanoseconds - round(k * 1e9 / self.rate)
+
     def _state_ns(self, k: int) -> int:
         return self.t0_ns + round(k * 1e9 / self.rate)
 
@@ -253,10 +265,7 @@ class SimNode(Node):
             # Too far behind (debugger, suspended process): move the time base
             # instead of integrating a burst the controller never saw.
             self.counts['slips'] += 1
-            self.base = (time.monotonic_ns() - (self._deadline_ns(1) - self._deadline_ns(0)),
-                         self.k)
-            if not self.sim_clock:
-                self.t0_ns += round((behind - 1) * 1e9 / self.rate)
+            self._anchor(self.k + 1)
             behind = 1
         self.counts['overruns'] += behind - 1
         self._step_and_publish(behind)
@@ -298,7 +307,7 @@ class SimNode(Node):
             return
         if behind > self.max_behind:
             self.counts['slips'] += 1
-            self.t0_ns += round((behind - 1) * 1e9 / self.rate)
+            self._anchor(self.k + 1)
             behind = 1
         self.counts['overruns'] += behind - 1
         self._step_and_publish(behind)
