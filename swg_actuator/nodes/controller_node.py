@@ -40,8 +40,9 @@ from swg_actuator.nodes.node_parameters import (CONTROLLER_NODE_SCHEMA,
                                                 CONTROLLER_SETPOINT_SCHEMA)
 from swg_actuator.nodes.polling import (PolledSubscription, reduce_timer_slack,
                                         set_realtime_priority)
-from swg_actuator.nodes.runtime import run_node
+from swg_actuator.nodes.raw_message import RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
+from swg_actuator.nodes.runtime import run_node
 
 __all__ = ['ControllerNode', 'main']
 
@@ -78,7 +79,10 @@ class ControllerNode(Node):
         self.error = 0.0
         self._index = ((), 0, 1)
 
-        self.cmd = JointState(name=[self.input_joint])
+        # Serialized once, stamp and effort patched per command (see RawMessage).
+        self.cmd_raw = RawMessage(JointState(name=[self.input_joint]),
+                                  stamp=lambda m: m.header.stamp,
+                                  sequences=[(lambda m, v: setattr(m, 'effort', v), 1)])
         self.cmd_pub = self.create_publisher(JointState, 'joint_commands', _QOS)
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
         # Read by the control thread directly (see swg_actuator.nodes.polling).
@@ -210,10 +214,8 @@ class ControllerNode(Node):
         self._publish(stamp_ns, command)
 
     def _publish(self, stamp_ns, command):
-        self.cmd.header.stamp.sec = stamp_ns // 1_000_000_000
-        self.cmd.header.stamp.nanosec = stamp_ns % 1_000_000_000
-        self.cmd.effort = [command]
-        self.cmd_pub.publish(self.cmd)
+        sec, nsec = divmod(stamp_ns, 1_000_000_000)
+        self.cmd_pub.publish(self.cmd_raw.pack(sec, nsec, command))
 
     def _publish_diag(self):
         s = self.state

@@ -12,8 +12,16 @@ Time t of the waveform: with ``use_sim_time`` it is the ROS time itself (a
 simulation owned by sim_node starts at 0, as the batch runs do); otherwise it is
 the time since the node's first publication.  Nothing is published while a
 simulated clock has not started (ROS time 0).
+
+Pacing: with the wall clock a thread publishes at ``rate`` to absolute steady-clock
+deadlines (no drift; a 1 kHz executor timer would cost about half a core); with
+``use_sim_time`` a node-clock timer follows /clock.
 """
 
+import threading
+import time
+
+import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -24,8 +32,10 @@ from swg_actuator.control.parameters import SETPOINT_SCHEMA, setpoint_vector
 from swg_actuator.control.signals import signal_value
 from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import SETPOINT_NODE_SCHEMA
-from swg_actuator.nodes.runtime import run_node
+from swg_actuator.nodes.polling import precise_sleep_until, reduce_timer_slack
+from swg_actuator.nodes.raw_message import RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
+from swg_actuator.nodes.runtime import run_node
 
 __all__ = ['SetpointNode', 'main']
 
@@ -42,19 +52,62 @@ class SetpointNode(Node):
         self.sim_time = self.get_parameter('use_sim_time').value
         self.t0_ns = None
         self.count = 0
-        self.msg = JointState(name=[v['output_joint']])
+        # Serialized once, stamp and values patched per period (see RawMessage).
+        self.raw = RawMessage(JointState(name=[v['output_joint']]),
+                              stamp=lambda m: m.header.stamp,
+                              sequences=[(lambda m, x: setattr(m, 'position', x), 1),
+                                         (lambda m, x: setattr(m, 'velocity', x), 1)])
         self.pub = self.create_publisher(
             JointState, 'setpoint', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
-        self.timer = self.create_timer(1.0 / v['rate'], self._on_timer)
+        self.period_ns = int(1e9 / v['rate'])
+        # With the wall clock a thread paces the publications (see start()); a
+        # simulated clock drives a node-clock timer through the executor.
+        self.timer = (self.create_timer(1.0 / v['rate'], self._on_timer) if self.sim_time
+                      else None)
+        self._running = True
+        self._thread = None
         self.create_timer(1.0, self._publish_diag, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'{v["waveform"]}: amplitude {v["amplitude"]:g} rad, '
                                f'frequency {v["frequency"]:g} Hz at {v["rate"]:g} Hz')
 
+    def start(self):
+        """Start the publishing thread (wall clock; with use_sim_time the timer runs)."""
+        if self.timer is None:
+            self._thread = threading.Thread(target=self._run, name='setpoint', daemon=True)
+            self._thread.start()
+
+    def stop(self):
+        """Stop the publishing thread (call before destroying the node)."""
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(2.0)
+
     def _apply(self, changes):
         self.signal = setpoint_vector(self.params.subset(SETPOINT_SCHEMA))
         if 'rate' in changes:
-            self.timer.timer_period_ns = int(1e9 / changes['rate'])
+            self.period_ns = int(1e9 / changes['rate'])
+            if self.timer is not None:
+                self.timer.timer_period_ns = self.period_ns
+
+    def _run(self):
+        # A 1 kHz rclpy timer costs about half a core in executor overhead (the
+        # wait set is rebuilt on every wake-up); a thread sleeping to absolute
+        # deadlines costs a few percent and does not drift.
+        reduce_timer_slack()
+        due = time.monotonic_ns()
+        while self._running and rclpy.ok(context=self.context):
+            precise_sleep_until(due)
+            try:
+                self._on_timer()
+            except Exception:   # noqa: BLE001 - shutting down under a publish
+                if self._running and rclpy.ok(context=self.context):
+                    raise
+                return
+            due += self.period_ns
+            now = time.monotonic_ns()
+            if now - due > 100 * self.period_ns:
+                due = now   # stalled (suspended, debugger): resume, do not burst
 
     def _on_timer(self):
         now = self.get_clock().now()
@@ -66,11 +119,8 @@ class SetpointNode(Node):
         elif self.t0_ns is None:
             self.t0_ns = ns
         ref, ref_vel = signal_value(self.signal, (ns - self.t0_ns) * 1e-9)
-        m = self.msg
-        m.header.stamp = now.to_msg()
-        m.position = [ref]
-        m.velocity = [ref_vel]
-        self.pub.publish(m)
+        sec, nsec = divmod(ns, 1_000_000_000)
+        self.pub.publish(self.raw.pack(sec, nsec, ref, ref_vel))
         self.count += 1
 
     def _publish_diag(self):

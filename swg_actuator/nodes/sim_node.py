@@ -54,6 +54,7 @@ from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import SIM_NODE_SCHEMA
 from swg_actuator.nodes.polling import (PolledSubscription, precise_sleep_until,
                                         reduce_timer_slack, set_realtime_priority)
+from swg_actuator.nodes.raw_message import RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
 from swg_actuator.schema import ParameterError
@@ -322,55 +323,50 @@ class SimNode(Node):
                 self.sim.step(torque, self.load, self.dt)
                 self.k += 1
                 if i < steps - 1:
-                    self._publish_joint_states(_stamp(self._state_ns(self.k)))
+                    self._publish_joint_states(*divmod(self._state_ns(self.k), 1_000_000_000))
             self.answered = False
             self.waiting_since = time.monotonic()
             self._publish_state()
 
     def _build_messages(self, input_joint, output_joint):
-        # Messages are built once and refilled: allocation is a visible share of
-        # the per-period cost at 1 kHz.
-        self.js = JointState(name=[input_joint, output_joint])
-        self.gear_msg = WrenchStamped()
-        self.gear_msg.header.frame_id = output_joint
-        self.motor_msg = WrenchStamped()
-        self.motor_msg.header.frame_id = input_joint
-        self.defl_msg = Vector3Stamped()
-        self.defl_msg.header.frame_id = output_joint
-        self.clock_msg = ClockMsg()
+        # Serialized once, stamp and values patched per period (RawMessage): the
+        # Python-to-C conversion of publish(msg) is most of the per-period cost.
+        def stamped(msg, frame, *setters):
+            msg.header.frame_id = frame
+            return RawMessage(msg, stamp=lambda m: m.header.stamp, setters=setters)
+
+        def seq(field):
+            return (lambda m, v: setattr(m, field, v), 2)
+        self.js_raw = RawMessage(JointState(name=[input_joint, output_joint]),
+                                 stamp=lambda m: m.header.stamp,
+                                 sequences=[seq('position'), seq('velocity'), seq('effort')])
+        torque_z = (lambda m, v: setattr(m.wrench.torque, 'z', v))
+        self.gear_raw = stamped(WrenchStamped(), output_joint, torque_z)
+        self.motor_raw = stamped(WrenchStamped(), input_joint, torque_z)
+        self.defl_raw = stamped(Vector3Stamped(), output_joint,
+                                *(lambda m, v, a=a: setattr(m.vector, a, v) for a in 'xyz'))
+        self.clock_raw = RawMessage(ClockMsg(), stamp=lambda m: m.clock)
         self.input_joint = input_joint
 
     def _publish_state(self):
         sim = self.sim
-        stamp = _stamp(self._state_ns(self.k))
+        ns = self._state_ns(self.k)
+        sec, nsec = divmod(ns, 1_000_000_000)
         if self.clock_pub is not None:
-            self.clock_msg.clock = stamp
-            self.clock_pub.publish(self.clock_msg)
-        tm, tg, theta_m, theta_o = self._publish_joint_states(stamp)
-        self.gear_msg.header.stamp = stamp
-        self.gear_msg.wrench.torque.z = tg
-        self.gear_pub.publish(self.gear_msg)
-        self.motor_msg.header.stamp = stamp
-        self.motor_msg.wrench.torque.z = tm
-        self.motor_pub.publish(self.motor_msg)
+            self.clock_pub.publish(self.clock_raw.pack(sec, nsec))
+        tm, tg, theta_m, theta_o = self._publish_joint_states(sec, nsec)
+        self.gear_pub.publish(self.gear_raw.pack(sec, nsec, tg))
+        self.motor_pub.publish(self.motor_raw.pack(sec, nsec, tm))
         _, de, side = sim.deflection()
-        d = self.defl_msg
-        d.header.stamp = stamp
-        d.vector.x = theta_m / sim.ratio - theta_o
-        d.vector.y = de
-        d.vector.z = float(side)
-        self.defl_pub.publish(d)
+        self.defl_pub.publish(self.defl_raw.pack(sec, nsec, theta_m / sim.ratio - theta_o, de,
+                                                 float(side)))
 
-    def _publish_joint_states(self, stamp):
+    def _publish_joint_states(self, sec, nsec):
         sim = self.sim
         tm, tg = sim.applied_motor_torque, sim.gear_torque
         theta_m, theta_o = sim.motor_angle, sim.output_angle
-        js = self.js
-        js.header.stamp = stamp
-        js.position = [theta_m, theta_o]
-        js.velocity = [sim.motor_velocity, sim.output_velocity]
-        js.effort = [tm, tg]
-        self.js_pub.publish(js)
+        self.js_pub.publish(self.js_raw.pack(sec, nsec, theta_m, theta_o, sim.motor_velocity,
+                                             sim.output_velocity, tm, tg))
         self.published_states += 1
         return tm, tg, theta_m, theta_o
 

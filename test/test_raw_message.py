@@ -1,0 +1,68 @@
+"""Patched pre-serialized messages are byte-identical to rosidl's serialization."""
+
+import math
+
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from swg_actuator.nodes.raw_message import RawMessage
+
+
+def _joint_state(names):
+    return RawMessage(JointState(name=list(names)), stamp=lambda m: m.header.stamp,
+                      sequences=[(lambda m, v: setattr(m, 'position', v), len(names)),
+                                 (lambda m, v: setattr(m, 'velocity', v), len(names)),
+                                 (lambda m, v: setattr(m, 'effort', v), len(names))])
+
+
+@pytest.mark.parametrize('names', [('input_joint', 'output_joint'), ('a',),
+                                   ('motor', 'output_joint_with_a_longer_name', 'x')])
+def test_joint_state_bytes_equal_serialize_message(names):
+    raw = _joint_state(names)
+    rng = np.random.default_rng(len(names))
+    n = len(names)
+    for _ in range(50):
+        sec, nsec = int(rng.integers(0, 2**31 - 1)), int(rng.integers(0, 10**9))
+        vals = list(rng.normal(size=3 * n) * 10.0 ** rng.integers(-12, 12))
+        msg = JointState(name=list(names), position=vals[:n], velocity=vals[n:2 * n],
+                         effort=vals[2 * n:])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+        assert raw.pack(sec, nsec, *vals) == serialize_message(msg)
+    # Special values survive too (the node never publishes them, but bytes are bytes).
+    out = deserialize_message(raw.pack(0, 0, *([math.inf, -0.0] + [0.0] * (3 * n - 2))),
+                              JointState)
+    flat = list(out.position) + list(out.velocity)
+    assert flat[0] == math.inf and math.copysign(1, flat[1]) < 0
+
+
+def test_stamped_torque_deflection_and_clock():
+    w = WrenchStamped()
+    w.header.frame_id = 'output_joint'
+    raw = RawMessage(w, stamp=lambda m: m.header.stamp,
+                     setters=[lambda m, v: setattr(m.wrench.torque, 'z', v)])
+    w.header.stamp.sec, w.header.stamp.nanosec, w.wrench.torque.z = 7, 8, -12.5
+    assert raw.pack(7, 8, -12.5) == serialize_message(w)
+
+    d = Vector3Stamped()
+    d.header.frame_id = 'output_joint'
+    raw = RawMessage(d, stamp=lambda m: m.header.stamp, setters=[
+        lambda m, v: setattr(m.vector, 'x', v), lambda m, v: setattr(m.vector, 'y', v),
+        lambda m, v: setattr(m.vector, 'z', v)])
+    d.header.stamp.sec, d.header.stamp.nanosec = 1, 2
+    d.vector.x, d.vector.y, d.vector.z = 1e-3, -2e-4, 1.0
+    assert raw.pack(1, 2, 1e-3, -2e-4, 1.0) == serialize_message(d)
+
+    raw = RawMessage(Clock(), stamp=lambda m: m.clock)
+    c = Clock()
+    c.clock.sec, c.clock.nanosec = 12, 345
+    assert raw.pack(12, 345) == serialize_message(c)
+
+
+def test_wrong_value_count_is_refused():
+    raw = _joint_state(('a', 'b'))
+    with pytest.raises(ValueError, match='6 values expected, got 5'):
+        raw.pack(0, 0, *[0.0] * 5)
