@@ -109,16 +109,20 @@ def test_bad_commands_are_rejected_and_counted(probe, sim):
     for bad in (float('nan'), float('inf'), -1.0e9):
         pub.publish(JointState(name=['input_joint'], effort=[bad]))
     pub.publish(JointState(name=['other_joint'], effort=[1.0]))   # not ours
+    # Undecodable bytes (sim_node parses commands itself): a CDR header and a
+    # body that ends inside the name sequence.
+    pub.publish(b'\x00\x01\x00\x00' + bytes(8) + b'\x01\x00\x00\x00\x00\x00\x00\x00'
+                + b'\xff\xff\xff\x7f')
 
     def rejected():
         for arr in diags:
             for st in arr.status:
                 if st.name == 'sim_node: command':
                     kv = {v.key: v.value for v in st.values}
-                    if int(kv['rejected_commands']) >= 4:
+                    if int(kv['rejected_commands']) >= 5:
                         return True
         return False
-    probe.spin_until(rejected, 5.0, '4 rejected commands in /diagnostics')
+    probe.spin_until(rejected, 5.0, '5 rejected commands in /diagnostics')
     states = _states(probe)
     probe.spin_until(lambda: len(states) > 5, 5.0, 'joint_states')
     assert all(finite(s[2] + s[3] + s[4]) for s in states)

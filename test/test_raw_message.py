@@ -1,4 +1,8 @@
-"""Patched pre-serialized messages are byte-identical to rosidl's serialization."""
+"""Patched pre-serialized messages decode to the intended message; raw JointState parsing.
+
+Bytes are compared after decoding: rosidl's serializer leaves its alignment
+padding uninitialised, so two serializations of one message may differ there.
+"""
 
 import math
 
@@ -21,7 +25,7 @@ def _joint_state(names):
 
 @pytest.mark.parametrize('names', [('input_joint', 'output_joint'), ('a',),
                                    ('motor', 'output_joint_with_a_longer_name', 'x')])
-def test_joint_state_bytes_equal_serialize_message(names):
+def test_joint_state_bytes_decode_to_the_message(names):
     raw = _joint_state(names)
     rng = np.random.default_rng(len(names))
     n = len(names)
@@ -31,7 +35,9 @@ def test_joint_state_bytes_equal_serialize_message(names):
         msg = JointState(name=list(names), position=vals[:n], velocity=vals[n:2 * n],
                          effort=vals[2 * n:])
         msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
-        assert raw.pack(sec, nsec, *vals) == serialize_message(msg)
+        data = raw.pack(sec, nsec, *vals)
+        assert len(data) == len(serialize_message(msg))
+        assert deserialize_message(data, JointState) == msg
     # Special values survive too (the node never publishes them, but bytes are bytes).
     out = deserialize_message(raw.pack(0, 0, *([math.inf, -0.0] + [0.0] * (3 * n - 2))),
                               JointState)
@@ -45,7 +51,7 @@ def test_stamped_torque_deflection_and_clock():
     raw = RawMessage(w, stamp=lambda m: m.header.stamp,
                      setters=[lambda m, v: setattr(m.wrench.torque, 'z', v)])
     w.header.stamp.sec, w.header.stamp.nanosec, w.wrench.torque.z = 7, 8, -12.5
-    assert raw.pack(7, 8, -12.5) == serialize_message(w)
+    assert deserialize_message(raw.pack(7, 8, -12.5), WrenchStamped) == w
 
     d = Vector3Stamped()
     d.header.frame_id = 'output_joint'
@@ -54,15 +60,45 @@ def test_stamped_torque_deflection_and_clock():
         lambda m, v: setattr(m.vector, 'z', v)])
     d.header.stamp.sec, d.header.stamp.nanosec = 1, 2
     d.vector.x, d.vector.y, d.vector.z = 1e-3, -2e-4, 1.0
-    assert raw.pack(1, 2, 1e-3, -2e-4, 1.0) == serialize_message(d)
+    assert deserialize_message(raw.pack(1, 2, 1e-3, -2e-4, 1.0), Vector3Stamped) == d
 
     raw = RawMessage(Clock(), stamp=lambda m: m.clock)
     c = Clock()
     c.clock.sec, c.clock.nanosec = 12, 345
-    assert raw.pack(12, 345) == serialize_message(c)
+    assert deserialize_message(raw.pack(12, 345), Clock) == c
 
 
 def test_wrong_value_count_is_refused():
     raw = _joint_state(('a', 'b'))
     with pytest.raises(ValueError, match='6 values expected, got 5'):
         raw.pack(0, 0, *[0.0] * 5)
+
+
+@pytest.mark.parametrize('frame', ['', 'a', 'abc', 'base_link_long_frame'])
+def test_parse_joint_state_reads_what_rosidl_wrote(frame):
+    from swg_actuator.nodes.raw_message import parse_joint_state
+    rng = np.random.default_rng(len(frame))
+    for n_names in range(4):
+        for n_values in {0, n_names, 3}:
+            names = ['j' * int(k) for k in rng.integers(1, 9, size=n_names)]
+            msg = JointState(name=names, position=list(rng.normal(size=n_values)),
+                             velocity=list(rng.normal(size=max(n_values - 1, 0))),
+                             effort=[float('nan')] * n_values)
+            msg.header.frame_id = frame
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 1_700_000_000, 123_456_789
+            v = parse_joint_state(serialize_message(msg))
+            assert v.stamp_ns == 1_700_000_000_123_456_789
+            assert v.name == tuple(names)
+            assert v.position == tuple(msg.position)
+            assert v.velocity == tuple(msg.velocity)
+            assert len(v.effort) == n_values and all(math.isnan(x) for x in v.effort)
+
+
+def test_parse_joint_state_refuses_truncated_data():
+    from swg_actuator.nodes.raw_message import parse_joint_state
+    # Content ends at byte 60 (name, two empty arrays, 2 efforts at 44..60);
+    # serialize_message may append slack beyond it.
+    data = serialize_message(JointState(name=['a'], effort=[1.0, 2.0]))
+    for cut in (3, 10, 20, 30, 50):
+        with pytest.raises(ValueError, match='malformed JointState'):
+            parse_joint_state(data[:cut])

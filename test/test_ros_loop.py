@@ -169,11 +169,14 @@ def test_backlash_change_and_controller_loss(probe, tmp_path):
         client = probe.params('sim_node')
         (res,) = probe.set_params(client, gear__backlash=0.02)
         assert res.successful, res.reason
-        n = len(defl)
+        # Selected by stamp, not by arrival: the probe may be a second behind the
+        # stream on a loaded machine, so what arrives next can predate the change.
+        set_ns = time.time_ns()
         # A full sine period (1 Hz) after the change holds two reversals, each of
         # which carries the input across the whole new gap.
-        probe.spin_until(lambda: len(defl) > n + 1300, 10.0, '1.3 s of deflection')
-        after = np.ptp([d[1] for d in defl[n + 100:]])
+        probe.spin_until(lambda: defl[-1][0] > set_ns + 1_400_000_000, 15.0,
+                         '1.4 s of deflection after the change')
+        after = np.ptp([d[1] for d in defl if d[0] > set_ns + 100_000_000])
         assert after > 0.015 and after > 3 * before, (before, after)
 
         kill_ns = time.time_ns()

@@ -40,17 +40,13 @@ from swg_actuator.nodes.node_parameters import (CONTROLLER_NODE_SCHEMA,
                                                 CONTROLLER_SETPOINT_SCHEMA)
 from swg_actuator.nodes.polling import (PolledSubscription, reduce_timer_slack,
                                         set_realtime_priority)
-from swg_actuator.nodes.raw_message import RawMessage
+from swg_actuator.nodes.raw_message import JointStateView, parse_joint_state, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
 
 __all__ = ['ControllerNode', 'main']
 
 _QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def _ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 class ControllerNode(Node):
@@ -86,8 +82,10 @@ class ControllerNode(Node):
         self.cmd_pub = self.create_publisher(JointState, 'joint_commands', _QOS)
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
         # Read by the control thread directly (see swg_actuator.nodes.polling).
-        self.states = PolledSubscription(self, JointState, 'joint_states', _QOS)
-        self.setpoints = PolledSubscription(self, JointState, 'setpoint', _QOS)
+        self.states = PolledSubscription(self, JointState, 'joint_states', _QOS,
+                                         decode=parse_joint_state)
+        self.setpoints = PolledSubscription(self, JointState, 'setpoint', _QOS,
+                                            decode=parse_joint_state)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.lock = threading.Lock()    # law state vs. live gain changes
         self._running = True
@@ -136,18 +134,28 @@ class ControllerNode(Node):
         if why:
             self.get_logger().warn(why)
         while self._running and rclpy.ok(context=self.context):
-            if not self.states.wait(0.1):
-                continue
-            self._take_setpoints()
-            queued = self.states.take_all()
-            if not self.answer_every_state:
-                # Behind (a burst of states): answer the newest, older ones are
-                # already history for the actuator.
-                queued = queued[-1:]
-            for msg, _ in queued:
-                s = self._parse_state(msg)
-                if s is not None:
-                    self._answer(s)
+            try:
+                self._control_once()
+            except Exception as exc:  # noqa: BLE001 - report, never die silently
+                if self._running and rclpy.ok(context=self.context):
+                    self.get_logger().error(f'control loop stopped: {exc!r}')
+                    raise
+                return   # shutting down: the context went away under a publish
+
+    def _control_once(self):
+        """Wait for joint_states (≤ 0.1 s) and answer what arrived."""
+        if not self.states.wait(0.1):
+            return
+        self._take_setpoints()
+        queued = self.states.take_all()
+        if not self.answer_every_state:
+            # Behind (a burst of states): answer the newest, older ones are
+            # already history for the actuator.
+            queued = queued[-1:]
+        for msg, _ in queued:
+            s = self._parse_state(msg)
+            if s is not None:
+                self._answer(s)
 
     def _on_timer(self):
         self._take_setpoints()
@@ -161,15 +169,18 @@ class ControllerNode(Node):
             self._answer(s)
         # else: no command, so the actuator's own timeout takes it to zero torque
 
-    def _parse_state(self, msg: JointState):
-        names = tuple(msg.name)
+    def _parse_state(self, msg: JointStateView):
+        if msg is None:
+            self.rejected_states += 1   # undecodable
+            return None
+        names = msg.name
         if names != self._index[0]:
             ii = names.index(self.input_joint) if self.input_joint in names else 0
             io = names.index(self.output_joint) if self.output_joint in names else 1
             self._index = (names, ii, io)
         _, ii, io = self._index
         try:
-            s = (_ns(msg.header.stamp), msg.position[ii], msg.velocity[ii],
+            s = (msg.stamp_ns, msg.position[ii], msg.velocity[ii],
                  msg.position[io], msg.velocity[io], time.monotonic_ns())
         except IndexError:
             self.rejected_states += 1
@@ -182,7 +193,9 @@ class ControllerNode(Node):
 
     def _take_setpoints(self):
         for msg, _ in self.setpoints.take_all():
-            names = list(msg.name)
+            if msg is None:
+                continue
+            names = msg.name
             i = names.index(self.output_joint) if self.output_joint in names else 0
             if len(msg.position) <= i or not math.isfinite(msg.position[i]):
                 continue

@@ -49,10 +49,16 @@ class PolledSubscription:
         Owner (the subscription appears in the graph under this node).
     msg_type, topic, qos
         As for ``Node.create_subscription``.
+    decode : callable(bytes) -> object, optional
+        Take messages serialized and decode them with this function instead of
+        rclpy's typed take (e.g. :func:`~swg_actuator.nodes.raw_message.
+        parse_joint_state`, a fifth of the cost).  Data it refuses (ValueError)
+        is returned as ``(None, info)``.
     """
 
-    def __init__(self, node, msg_type, topic, qos):
+    def __init__(self, node, msg_type, topic, qos, decode=None):
         self._type = msg_type
+        self._decode = decode
         self._context = node.context
         self.sub = node.create_subscription(msg_type, topic, lambda msg: None, qos,
                                             callback_group=_NeverScheduled())
@@ -64,7 +70,13 @@ class PolledSubscription:
         ``info`` holds ``source_timestamp`` and ``received_timestamp`` (ns, system clock).
         """
         with self.sub.handle:
-            return self.sub.handle.take_message(self._type, False)
+            item = self.sub.handle.take_message(self._type, self._decode is not None)
+        if item is None or self._decode is None:
+            return item
+        try:
+            return self._decode(item[0]), item[1]
+        except ValueError:
+            return None, item[1]
 
     def take_all(self):
         """Return every queued ``(msg, info)``, oldest first."""

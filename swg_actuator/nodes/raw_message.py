@@ -13,15 +13,17 @@ The offsets are not computed from CDR alignment rules by hand: the prototype is
 serialized with distinctive sentinel values in the fields that change, and each
 sentinel must occur exactly once in the bytes, so the layout comes from the
 same typesupport that ``publish(msg)`` would use.  ``test_raw_message.py``
-checks the patched bytes against ``serialize_message`` of the equal message.
+checks that the patched bytes decode to the equal message.  (They are not
+compared byte for byte with ``serialize_message``: its alignment padding is
+uninitialised memory.)
 """
 
 import struct
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 from rclpy.serialization import serialize_message
 
-__all__ = ['RawMessage']
+__all__ = ['RawMessage', 'JointStateView', 'parse_joint_state']
 
 # Sentinels: values no real field of the prototype holds (subnormal-ish doubles
 # with distinct mantissas, and an improbable int32/uint32 pair for the stamp).
@@ -104,3 +106,71 @@ class RawMessage:
         for at, v in zip(self._slots, values):
             struct.pack_into('<d', buf, at, v)
         return bytes(buf)
+
+
+class JointStateView(NamedTuple):
+    """The fields of a sensor_msgs/JointState the loop nodes read (stamp in ns)."""
+
+    stamp_ns: int
+    name: tuple
+    position: tuple
+    velocity: tuple
+    effort: tuple
+
+
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+
+
+def parse_joint_state(data: bytes) -> JointStateView:
+    """Decode a serialized sensor_msgs/JointState (CDR) without building the rosidl object.
+
+    Taking a message as bytes and reading it here costs about a fifth of
+    rclpy's typed take (≈ 35 µs for a JointState on this machine), which at
+    1 kHz is several percent of a core per subscription.  Layout (XCDR1, little
+    endian, alignment counted from the end of the 4-byte encapsulation header)::
+
+        int32 sec, uint32 nanosec, string frame_id,
+        string[] name, float64[] position, float64[] velocity, float64[] effort
+
+    Big-endian payloads (encapsulation 0x0000) go through ``deserialize_message``.
+
+    Raises
+    ------
+    ValueError
+        Truncated or inconsistent data.
+    """
+    if data[:2] != b'\x00\x01':
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+        m = deserialize_message(data, JointState)
+        return JointStateView(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                              tuple(m.name), tuple(m.position), tuple(m.velocity),
+                              tuple(m.effort))
+    try:
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        (n,) = _U32.unpack_from(data, 12)
+        pos = 16 + n                              # past frame_id (length includes NUL)
+        pos += -pos % 4                           # 16 ≡ 0 (mod 4) relative to offset 4
+        (count,) = _U32.unpack_from(data, pos)
+        pos += 4
+        names = []
+        for _ in range(count):
+            pos += -pos % 4
+            (n,) = _U32.unpack_from(data, pos)
+            names.append(data[pos + 4:pos + 3 + n].decode())
+            pos += 4 + n
+        arrays = []
+        for _ in range(3):
+            pos += -pos % 4
+            (count,) = _U32.unpack_from(data, pos)
+            pos += 4
+            if count:
+                pos += -(pos - 4) % 8             # float64 alignment (none for an empty one)
+            arrays.append(struct.unpack_from(f'<{count}d', data, pos))
+            pos += 8 * count
+    except (struct.error, UnicodeDecodeError) as exc:
+        raise ValueError(f'malformed JointState: {exc}') from exc
+    if pos > len(data):
+        raise ValueError('malformed JointState: truncated')
+    return JointStateView(sec * 1_000_000_000 + nsec, tuple(names), *arrays)

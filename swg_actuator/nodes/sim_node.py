@@ -54,7 +54,7 @@ from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import SIM_NODE_SCHEMA
 from swg_actuator.nodes.polling import (PolledSubscription, precise_sleep_until,
                                         reduce_timer_slack, set_realtime_priority)
-from swg_actuator.nodes.raw_message import RawMessage
+from swg_actuator.nodes.raw_message import JointStateView, parse_joint_state, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
 from swg_actuator.schema import ParameterError
@@ -77,10 +77,6 @@ _STATE_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
 
 def _stamp(ns: int) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
-def _ns(stamp) -> int:
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 class SimNode(Node):
@@ -128,7 +124,8 @@ class SimNode(Node):
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', _QOS)
                           if self.sim_clock else None)
-        self.commands = PolledSubscription(self, JointState, 'joint_commands', _QOS)
+        self.commands = PolledSubscription(self, JointState, 'joint_commands', _QOS,
+                                           decode=parse_joint_state)
         self.create_subscription(WrenchStamped, 'load_torque',
                                  lambda m: self._on_load(m.wrench.torque.z), _QOS)
         self.create_subscription(Float64, 'load_torque_plain',
@@ -375,7 +372,10 @@ class SimNode(Node):
         for msg, info in self.commands.take_all():
             self._on_command(msg, info)
 
-    def _on_command(self, msg: JointState, info):
+    def _on_command(self, msg: JointStateView, info):
+        if msg is None:
+            self.counts['rejected_commands'] += 1    # undecodable
+            return
         names = msg.name
         if names:
             idx = names.index(self.input_joint) if self.input_joint in names else -1
@@ -386,7 +386,7 @@ class SimNode(Node):
             # Never integrated: a NaN would poison the state for good.
             self.counts['rejected_commands'] += 1
             return
-        stamp_ns = _ns(msg.header.stamp)
+        stamp_ns = msg.stamp_ns
         if self.lockstep:
             if stamp_ns != self._state_ns(self.k) or self.answered:
                 self.counts['stale_commands'] += 1   # old, or a second answer to state k
