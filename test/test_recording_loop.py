@@ -14,6 +14,8 @@ from pathlib import Path
 import re
 
 from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import pytest
 from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 from std_msgs.msg import Float64
@@ -85,7 +87,12 @@ def test_live_loop_recorded_without_loss(tmp_path):
             msg = typestore.deserialize_cdr(raw, conn.msgtype)
             stamps.append(msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec)
             count += 1
-    assert count == published, (count, published)
+    if count != published:
+        st = np.sort(np.array(stamps, dtype=np.int64))
+        gaps = [(int(a), int(b - a)) for a, b in zip(st, st[1:]) if b - a > 1_500_000]
+        pytest.fail(f'bag {count} != published {published}; bag stamps {st[0]}..{st[-1]}, '
+                    f'gaps > 1.5 ms (stamp, ns): {gaps[:10]}\nsim log tail: '
+                    f'{sim.log()[-600:]}\nanalyzer log tail: {ana.log()[-600:]}')
     assert len(set(stamps)) == count            # no duplicates from re-subscribing
     assert analyze_bag([str(bag), '--json', str(tmp_path / 'lag.json')]) == 0
     offline = json.loads((tmp_path / 'lag.json').read_text())['analysis']['sine']

@@ -75,6 +75,10 @@ _STATE_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+#: How long stop() waits for reliable readers to acknowledge the last states (s).
+_ACK_TIMEOUT_S = 4.0
+
+
 def _stamp(ns: int) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
@@ -167,8 +171,12 @@ class SimNode(Node):
         if self._thread is not None:
             self._thread.join(2.0)
         # Reliable readers (a recorder) may still be catching up: give them the tail.
-        self.js_pub.wait_for_all_acked(Duration(seconds=2.0))
-        print(f'sim_node: published {self.published_states} joint_states', flush=True)
+        # A recorder near saturation on 2 cores can be a few seconds behind.
+        acked = self.js_pub.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT_S))
+        print(f'sim_node: published {self.published_states} joint_states'
+              + ('' if acked else f' (not all acknowledged by the readers within '
+                                  f'{_ACK_TIMEOUT_S:g} s: the newest may be lost to them)'),
+              flush=True)
 
     # -- parameters ---------------------------------------------------------------------
     def _check(self, changes, values):
