@@ -24,7 +24,6 @@ import math
 import threading
 import time
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -38,8 +37,7 @@ from swg_actuator.control.signals import signal_value
 from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import (CONTROLLER_NODE_SCHEMA,
                                                 CONTROLLER_SETPOINT_SCHEMA)
-from swg_actuator.nodes.polling import (PolledSubscription, reduce_timer_slack,
-                                        set_realtime_priority)
+from swg_actuator.nodes.polling import LoopThread, PolledSubscription
 from swg_actuator.nodes.raw_message import JointStateView, parse_joint_state, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
@@ -88,8 +86,7 @@ class ControllerNode(Node):
                                             decode=parse_joint_state)
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.lock = threading.Lock()    # law state vs. live gain changes
-        self._running = True
-        self._thread = None
+        self._loop = None
         self.timer = None
         if v['trigger'] == 'timer':
             self.timer = self.create_timer(self.dt, self._on_timer)
@@ -102,14 +99,14 @@ class ControllerNode(Node):
     def start(self):
         """Start the control thread (trigger joint_states; the timer trigger needs none)."""
         if self.timer is None:
-            self._thread = threading.Thread(target=self._run, name='control', daemon=True)
-            self._thread.start()
+            self._loop = LoopThread(self, self._control_once, 'control',
+                                    self.params.values['thread_priority'])
+            self._loop.start()
 
     def stop(self):
         """Stop the control thread (call before destroying the node)."""
-        self._running = False
-        if self._thread is not None:
-            self._thread.join(2.0)
+        if self._loop is not None:
+            self._loop.stop()
 
     # -- parameters ---------------------------------------------------------------------
     def _load_gains(self):
@@ -128,20 +125,6 @@ class ControllerNode(Node):
             self.diag_timer.timer_period_ns = int(1e9 / changes['diagnostics_rate'])
 
     # -- inputs -------------------------------------------------------------------------
-    def _run(self):
-        reduce_timer_slack()
-        why = set_realtime_priority(self.params.values['thread_priority'])
-        if why:
-            self.get_logger().warn(why)
-        while self._running and rclpy.ok(context=self.context):
-            try:
-                self._control_once()
-            except Exception as exc:  # noqa: BLE001 - report, never die silently
-                if self._running and rclpy.ok(context=self.context):
-                    self.get_logger().error(f'control loop stopped: {exc!r}')
-                    raise
-                return   # shutting down: the context went away under a publish
-
     def _control_once(self):
         """Wait for joint_states (≤ 0.1 s) and answer what arrived."""
         if not self.states.wait(0.1):

@@ -14,13 +14,14 @@ executors call; they are internal API, stable from Humble to Jazzy.
 """
 
 import os
+import threading
 import time
 
 from rclpy.callback_groups import CallbackGroup
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
-__all__ = ['PolledSubscription', 'NeverScheduled', 'precise_sleep_until', 'reduce_timer_slack',
-           'set_realtime_priority']
+__all__ = ['LoopThread', 'PolledSubscription', 'NeverScheduled', 'precise_sleep_until',
+           'reduce_timer_slack', 'set_realtime_priority']
 
 
 class _NeverScheduled(CallbackGroup):
@@ -131,3 +132,60 @@ def precise_sleep_until(deadline_ns: int) -> int:
         if remaining <= 0:
             return -remaining
         time.sleep(remaining * 1e-9)
+
+
+class LoopThread:
+    """A node's real-time loop: ``once()`` is called until :meth:`stop` or shutdown.
+
+    The thread takes 1 µs timer slack and, for ``priority`` > 0, SCHED_FIFO (a
+    refusal is logged as a warning).  An exception from ``once()`` while the node
+    runs is logged and re-raised, so the loop never dies silently; one raised
+    because the context went away under a publish during shutdown ends it quietly.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Owner: its logger and context.
+    once : callable()
+        One pass of the loop (it does its own waiting: a deadline sleep or a wait
+        on a :class:`PolledSubscription`).
+    name : str
+        Thread name.
+    priority : int
+        SCHED_FIFO priority, 0 to leave the scheduling alone.
+    """
+
+    def __init__(self, node, once, name, priority=0):
+        self._node = node
+        self._once = once
+        self._priority = priority
+        self.running = True
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self):
+        """Start the thread."""
+        self._thread.start()
+
+    def stop(self, timeout=2.0):
+        """Ask the loop to end and wait up to ``timeout`` s for it."""
+        self.running = False
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    def _alive(self):
+        return self.running and self._node.context.ok()
+
+    def _run(self):
+        reduce_timer_slack()
+        why = set_realtime_priority(self._priority)
+        if why:
+            self._node.get_logger().warn(why)
+        while self._alive():
+            try:
+                self._once()
+            except Exception as exc:  # noqa: BLE001 - report, never die silently
+                if self._alive():
+                    self._node.get_logger().error(
+                        f'{self._thread.name} loop stopped: {exc!r}')
+                    raise
+                return   # shutting down: the context went away under a publish

@@ -18,10 +18,8 @@ deadlines (no drift; a 1 kHz executor timer would cost about half a core); with
 ``use_sim_time`` a node-clock timer follows /clock.
 """
 
-import threading
 import time
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -32,7 +30,7 @@ from swg_actuator.control.parameters import SETPOINT_SCHEMA, setpoint_vector
 from swg_actuator.control.signals import signal_value
 from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import SETPOINT_NODE_SCHEMA
-from swg_actuator.nodes.polling import precise_sleep_until, reduce_timer_slack
+from swg_actuator.nodes.polling import LoopThread, precise_sleep_until
 from swg_actuator.nodes.raw_message import RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
@@ -65,8 +63,8 @@ class SetpointNode(Node):
         # simulated clock drives a node-clock timer through the executor.
         self.timer = (self.create_timer(1.0 / v['rate'], self._on_timer) if self.sim_time
                       else None)
-        self._running = True
-        self._thread = None
+        self._loop = None
+        self._due_ns = 0
         self.create_timer(1.0, self._publish_diag, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'{v["waveform"]}: amplitude {v["amplitude"]:g} rad, '
                                f'frequency {v["frequency"]:g} Hz at {v["rate"]:g} Hz')
@@ -74,14 +72,14 @@ class SetpointNode(Node):
     def start(self):
         """Start the publishing thread (wall clock; with use_sim_time the timer runs)."""
         if self.timer is None:
-            self._thread = threading.Thread(target=self._run, name='setpoint', daemon=True)
-            self._thread.start()
+            self._due_ns = time.monotonic_ns()
+            self._loop = LoopThread(self, self._paced_once, 'setpoint')
+            self._loop.start()
 
     def stop(self):
         """Stop the publishing thread (call before destroying the node)."""
-        self._running = False
-        if self._thread is not None:
-            self._thread.join(2.0)
+        if self._loop is not None:
+            self._loop.stop()
 
     def _apply(self, changes):
         self.signal = setpoint_vector(self.params.subset(SETPOINT_SCHEMA))
@@ -90,24 +88,16 @@ class SetpointNode(Node):
             if self.timer is not None:
                 self.timer.timer_period_ns = self.period_ns
 
-    def _run(self):
+    def _paced_once(self):
         # A 1 kHz rclpy timer costs about half a core in executor overhead (the
         # wait set is rebuilt on every wake-up); a thread sleeping to absolute
         # deadlines costs a few percent and does not drift.
-        reduce_timer_slack()
-        due = time.monotonic_ns()
-        while self._running and rclpy.ok(context=self.context):
-            precise_sleep_until(due)
-            try:
-                self._on_timer()
-            except Exception:   # noqa: BLE001 - shutting down under a publish
-                if self._running and rclpy.ok(context=self.context):
-                    raise
-                return
-            due += self.period_ns
-            now = time.monotonic_ns()
-            if now - due > 100 * self.period_ns:
-                due = now   # stalled (suspended, debugger): resume, do not burst
+        precise_sleep_until(self._due_ns)
+        self._on_timer()
+        self._due_ns += self.period_ns
+        now = time.monotonic_ns()
+        if now - self._due_ns > 100 * self.period_ns:
+            self._due_ns = now   # stalled (suspended, debugger): resume, do not burst
 
     def _on_timer(self):
         now = self.get_clock().now()

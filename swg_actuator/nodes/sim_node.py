@@ -34,7 +34,6 @@ import math
 import threading
 import time
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.duration import Duration
@@ -52,8 +51,7 @@ from swg_actuator.model.parameters import GEAR_SCHEMA
 from swg_actuator.model.simulator import GearSimulator
 from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import SIM_NODE_SCHEMA
-from swg_actuator.nodes.polling import (PolledSubscription, precise_sleep_until,
-                                        reduce_timer_slack, set_realtime_priority)
+from swg_actuator.nodes.polling import LoopThread, PolledSubscription, precise_sleep_until
 from swg_actuator.nodes.raw_message import JointStateView, parse_joint_state, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
@@ -102,10 +100,10 @@ class SimNode(Node):
         self._apply_runtime(v)
 
         # Loop book-keeping: k steps taken since t_0 (stamps), m_0 the steady time of
-        # t_0 (deadlines); counters for diagnostics.
+        # t_0 (deadlines), both set by start(); counters for diagnostics.
         self.k = 0
         self.published_states = 0      # joint_states messages sent (diagnostics, exit log)
-        self.t0_ns = 0 if self.sim_clock else self.get_clock().now().nanoseconds
+        self.t0_ns = 0
         self.base = (time.monotonic_ns(), 0)
         self.command = 0.0
         self.command_ns = None          # steady time the last accepted command was taken
@@ -138,8 +136,7 @@ class SimNode(Node):
         self.diag_timer = self.create_timer(1.0 / v['diagnostics_rate'], self._publish_diag,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-        self._running = True
-        self._thread = None
+        self._loop = None
         self.tick_timer = None
         external_clock = self.get_parameter('use_sim_time').value and not self.sim_clock
         # Load the compiled kernels now (first calls take ~0.1–1 s each), not in
@@ -162,14 +159,15 @@ class SimNode(Node):
         if self.external_clock:
             self.tick_timer = self.create_timer(self.dt, self._on_tick)
         else:
-            self._thread = threading.Thread(target=self._run, name='sim_loop', daemon=True)
-            self._thread.start()
+            self._loop = LoopThread(
+                self, self._lockstep_once if self.lockstep else self._realtime_once,
+                'sim_loop', self.params.values['thread_priority'])
+            self._loop.start()
 
     def stop(self):
         """Stop the loop thread, let readers acknowledge the last states, log the count."""
-        self._running = False
-        if self._thread is not None:
-            self._thread.join(2.0)
+        if self._loop is not None:
+            self._loop.stop()
         # Reliable readers (a recorder) may still be catching up: give them the tail.
         # A recorder near saturation on 2 cores can be a few seconds behind.
         acked = self.js_pub.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT_S))
@@ -242,23 +240,6 @@ class SimNode(Node):
         return self.t0_ns + round(k * 1e9 / self.rate)
 
     # -- loop ---------------------------------------------------------------------------
-    def _run(self):
-        reduce_timer_slack()
-        why = set_realtime_priority(self.params.values['thread_priority'])
-        if why:
-            self.get_logger().warn(why)
-        while self._running and rclpy.ok(context=self.context):
-            try:
-                if self.lockstep:
-                    self._lockstep_once()
-                else:
-                    self._realtime_once()
-            except Exception as exc:  # noqa: BLE001 - report, never die silently
-                if self._running and rclpy.ok(context=self.context):
-                    self.get_logger().error(f'loop stopped: {exc!r}')
-                    raise
-                return   # shutting down: the context went away under a publish
-
     def _realtime_once(self):
         late = precise_sleep_until(self._deadline_ns(self.k + 1))
         self._max_late_ns = max(self._max_late_ns, late)
