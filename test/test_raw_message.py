@@ -102,3 +102,37 @@ def test_parse_joint_state_refuses_truncated_data():
     for cut in (3, 10, 20, 30, 50):
         with pytest.raises(ValueError, match='malformed JointState'):
             parse_joint_state(data[:cut])
+
+
+def _big_endian_joint_state(sec, nsec, frame, names, *arrays):
+    """XCDR1 big-endian JointState, built by hand (Fast DDS on x86 never writes one)."""
+    import struct
+    out = bytearray(b'\x00\x00\x00\x00') + struct.pack('>iI', sec, nsec)
+
+    def align(n):
+        out.extend(bytes(-(len(out) - 4) % n))
+
+    def string(s):
+        align(4)
+        b = s.encode() + b'\x00'
+        out.extend(struct.pack('>I', len(b)) + b)
+    string(frame)
+    align(4)
+    out.extend(struct.pack('>I', len(names)))
+    for n in names:
+        string(n)
+    for values in arrays:
+        align(4)
+        out.extend(struct.pack('>I', len(values)))
+        if values:
+            align(8)
+            out.extend(struct.pack(f'>{len(values)}d', *values))
+    return bytes(out)
+
+
+def test_parse_joint_state_big_endian_goes_through_rosidl():
+    from swg_actuator.nodes.raw_message import parse_joint_state
+    data = _big_endian_joint_state(12, 34, 'f', ['input_joint', 'out'],
+                                   [1.5, -2.0], [], [0.25])
+    v = parse_joint_state(data)
+    assert v == (12_000_000_034, ('input_joint', 'out'), (1.5, -2.0), (), (0.25,))

@@ -9,7 +9,10 @@ import numpy as np
 
 from .loop import analyze_loop, classify_setpoint
 
-__all__ = ['RingBuffer', 'OnlineAnalyzer']
+__all__ = ['RingBuffer', 'OnlineAnalyzer', 'DEFAULT_WINDOW_PERIODS']
+
+#: Sliding-window length in excitation periods (analyzer_node's ``window_periods``).
+DEFAULT_WINDOW_PERIODS = 5.0
 
 
 class RingBuffer:
@@ -87,7 +90,7 @@ class OnlineAnalyzer:
     5.73
     """
 
-    def __init__(self, window_periods=5.0, excitation_frequency=0.0, ratio=80.0,
+    def __init__(self, window_periods=DEFAULT_WINDOW_PERIODS, excitation_frequency=0.0, ratio=80.0,
                  buffer_seconds=30.0, max_rate=2000.0, harmonics=10):
         cap = int(buffer_seconds * max_rate) + 16
         self.window_periods = float(window_periods)

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..analysis.latency import latency_stats, period_stats
 from ..analysis.loop import _active, analyze_loop, classify_setpoint, sine_figures
+from ..analysis.online import DEFAULT_WINDOW_PERIODS
 from ..bag.reader import BagError, BagReader
 
 __all__ = ['main', 'load_loop', 'LoopData', 'lag_over_time', 'run']
@@ -100,7 +101,8 @@ def load_loop(reader, setpoint_topic, state_topic, output_joint='output_joint',
     return d, decoded
 
 
-def lag_over_time(d, frequency, ratio, window_periods=5.0, step_periods=1.0):
+def lag_over_time(d, frequency, ratio, window_periods=DEFAULT_WINDOW_PERIODS,
+                  step_periods=1.0):
     """Phase lags over sliding windows (the online analyzer's figure, offline).
 
     Returns
@@ -278,7 +280,7 @@ def build_parser():
                    help='gear ratio i for θ_m/i (default 80)')
     p.add_argument('--frequency', type=float, default=0.0,
                    help='excitation frequency in Hz (0 = estimate from the setpoint)')
-    p.add_argument('--window-periods', type=float, default=5.0,
+    p.add_argument('--window-periods', type=float, default=DEFAULT_WINDOW_PERIODS,
                    help='window of the lag-over-time figure, in periods (default 5)')
     p.add_argument('--settle-periods', type=float, default=2.0,
                    help='excitation periods skipped at the start as transient (default 2)')

@@ -21,6 +21,7 @@ import time
 
 import numpy as np
 
+from swg_actuator.analysis.online import DEFAULT_WINDOW_PERIODS
 from swg_actuator.model.parameters import preset, PRESETS
 
 __all__ = ['main']
@@ -206,8 +207,8 @@ def _summary(args, states, setpoints, lags, rtf, bag):
     ratio = preset(args.preset)['gear.ratio']
     whole = sine_figures(t_sp[t_sp >= start], sp[t_sp >= start], t_js[keep], theta_o[keep],
                          args.frequency, theta_m=theta_m[keep], ratio=ratio)
-    # The online analyzer's window: the last window_periods (5) periods.
-    last = t_js[-1] - 5.0 / args.frequency
+    # The online analyzer's window: its last window_periods periods.
+    last = t_js[-1] - DEFAULT_WINDOW_PERIODS / args.frequency
     tail = sine_figures(t_sp[t_sp >= last], sp[t_sp >= last], t_js[t_js >= last],
                         theta_o[t_js >= last], args.frequency)
     err = np.interp(t_js[keep], t_sp, sp) - theta_o[keep]
@@ -225,7 +226,7 @@ def _summary(args, states, setpoints, lags, rtf, bag):
               f'{whole.periods:.0f} periods, gain {whole.amplitude_ratio_db:+.2f} dB, '
               f'across the gear {whole.gear_lag_deg:.3f} deg')
     if tail is not None:
-        print(f'  phase lag (last 5 per.) {tail.phase_lag_deg:.2f} deg')
+        print(f'  phase lag (last {DEFAULT_WINDOW_PERIODS:g} per.) {tail.phase_lag_deg:.2f} deg')
     if lags:
         print(f'  analyzer phase lag      {lags[-1]:.2f} deg (analysis/phase_lag)')
     if rtf:

@@ -27,7 +27,7 @@ from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, Paramet
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
-from ..analysis.online import OnlineAnalyzer
+from ..analysis.online import DEFAULT_WINDOW_PERIODS, OnlineAnalyzer
 from ..bag.writer import BagWriteError, BagWriter, default_bag_path
 from .polling import NeverScheduled
 from .runtime import run_node
@@ -194,7 +194,7 @@ class AnalyzerNode(Node):
         self.declare_parameter('excitation_frequency', 0.0, desc(
             'excitation frequency f in Hz, range [0, 500]; 0 = ask setpoint_node, '
             'else estimate from the setpoint', 0.0, 500.0))
-        self.declare_parameter('window_periods', 5.0, desc(
+        self.declare_parameter('window_periods', DEFAULT_WINDOW_PERIODS, desc(
             'analysis window in excitation periods, range [1, 100]', 1.0, 100.0))
         self.declare_parameter('publish_rate', 2.0, desc(
             'rate of analysis/phase_lag and /diagnostics in Hz, range [0.1, 50]', 0.1, 50.0))

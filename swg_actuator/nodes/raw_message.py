@@ -2,12 +2,13 @@
 
 At 1 kHz, rclpy's per-message conversion from the Python object to the C message
 (lists into sequences, nested headers) and its serialization cost more than the
-DDS write itself: about 18 µs of the ~22 µs of ``publish(msg)`` for a
-JointState, against 5 µs for ``publish(bytes)``.  The loop nodes publish messages
-whose layout never changes between periods (same joint names, same frame ids),
-only a stamp and a few float64 values do.  So the message is serialized once by
-rosidl's own serializer, the byte offsets of the changing fields are found, and
-each period those 8-byte (or 4-byte) slots are overwritten in place.
+DDS write itself: filling and publishing a JointState with ``publish(msg)`` took
+≈ 18 µs here (no reader), ``publish(bytes)`` of the same message ≈ 5 µs.  The
+loop nodes publish messages whose layout never changes between periods (same
+joint names, same frame ids), only a stamp and a few float64 values do.  So the
+message is serialized once by rosidl's own serializer, the byte offsets of the
+changing fields are found, and each period those 8-byte (or 4-byte) slots are
+overwritten in place.
 
 The offsets are not computed from CDR alignment rules by hand: the prototype is
 serialized with distinctive sentinel values in the fields that change, and each
