@@ -115,12 +115,19 @@ class Probe:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=0.01)
 
-    def collect(self, msg_type, topic, extract=None, qos=RELIABLE):
-        """Subscribe ``topic`` and return the list its messages (or ``extract(msg)``) go to."""
+    def collect(self, msg_type, topic, extract=None, qos=RELIABLE, with_info=False):
+        """Subscribe ``topic`` and return the list its messages (or ``extract(msg)``) go to.
+
+        With ``with_info`` the extractor is called as ``extract(msg, info)``, ``info``
+        holding the DDS ``source_timestamp`` and ``received_timestamp`` (ns).
+        """
         out = []
-        f = extract or (lambda m: m)
-        self._subs.append(self.node.create_subscription(
-            msg_type, topic, lambda m: out.append(f(m)), qos))
+        if with_info:
+            callback = (lambda m, i: out.append(extract(m, i)))
+        else:
+            f = extract or (lambda m: m)
+            callback = (lambda m: out.append(f(m)))
+        self._subs.append(self.node.create_subscription(msg_type, topic, callback, qos))
         return out
 
     def drop_subscriptions(self):

@@ -1,5 +1,8 @@
 """sim_node as a real process: rate, parameters, inputs, reset, params file, clocks."""
 
+import signal
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 import pytest
@@ -264,14 +267,9 @@ def test_stalls_resynchronise_the_stamps_to_the_clock(probe, tmp_path):
     header stamp stays well under a period.  Shifting t_0 by whole periods left
     each slip's fraction of a period in the stamps (0–1 ms, summing over slips).
     """
-    import signal
-    import time
     node = NodeProcess('sim_node', ['-r', '__ns:=/stall'], log_dir=tmp_path)
-    states = []
-    probe._subs.append(probe.node.create_subscription(
-        JointState, '/stall/joint_states',
-        lambda m, info: states.append((stamp_ns(m.header.stamp), info['source_timestamp'])),
-        5000))
+    states = probe.collect(JointState, '/stall/joint_states', lambda m, info: (
+        stamp_ns(m.header.stamp), info['source_timestamp']), with_info=True)
     try:
         probe.spin_until(lambda: len(states) > 500, 20.0, 'joint_states of /stall')
         for _ in range(5):

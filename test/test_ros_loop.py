@@ -172,8 +172,8 @@ def test_backlash_change_and_controller_loss(probe, tmp_path):
         # Selected by stamp, not by arrival: the probe may be a second behind the
         # stream on a loaded machine, so what arrives next can predate the change.
         set_ns = time.time_ns()
-        # A full sine period (1 Hz) after the change holds two reversals, each of
-        # which carries the input across the whole new gap.
+        # 1.3 s of the 2 Hz sine after the change hold five reversals, each of which
+        # carries the input across the whole new gap.
         probe.spin_until(lambda: defl[-1][0] > set_ns + 1_400_000_000, 15.0,
                          '1.4 s of deflection after the change')
         after = np.ptp([d[1] for d in defl if d[0] > set_ns + 100_000_000])
