@@ -20,7 +20,8 @@ __all__ = ['configure', 'KERNEL_MODULES']
 
 _PACKAGE = Path(__file__).resolve().parent
 #: Modules that define njit functions (relative to the package).
-KERNEL_MODULES = ('model/dynamics.py', 'control/law.py', 'control/signals.py', 'scenario.py')
+KERNEL_MODULES = ('model/dynamics.py', 'model/joints.py', 'control/law.py', 'control/drive.py',
+                  'control/signals.py', 'scenario.py')
 _configured = False
 
 

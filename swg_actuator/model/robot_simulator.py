@@ -1,0 +1,139 @@
+"""Stepping API of a whole robot of strain-wave joints (sim_node's robot mode and batch runs).
+
+:class:`RobotSimulator` holds the stacked arrays of :mod:`swg_actuator.model.joints`
+for a :class:`~swg_actuator.robot.spec.RobotSpec` and advances all joints in one
+kernel call per period.  Commands are set per joint and interface and held until
+changed, as a drive holds its last target: position commands start at the
+joint's current position (the drive holds still), velocity and effort at zero.
+
+Live parameter changes re-map each joint's state exactly as
+:meth:`~swg_actuator.model.simulator.GearSimulator.set_parameters` does, so no
+energy is injected.
+"""
+
+from typing import Any, Dict, Mapping, Optional
+
+import numpy as np
+
+from swg_actuator.control import drive
+from swg_actuator.model import dynamics as dyn
+from swg_actuator.model import joints as kernel
+from swg_actuator.model.parameters import output_referred, to_vector
+from swg_actuator.model.simulator import _remap_state
+from swg_actuator.robot.spec import RobotSpec, validate_joint
+
+__all__ = ['RobotSimulator']
+
+
+class RobotSimulator:
+    """All joints of ``spec`` with their drives, advanced one period at a time.
+
+    Parameters
+    ----------
+    spec : RobotSpec
+        Joints (names, gear/drive values, command interfaces).
+    state : array_like, shape (n, N_STATE), optional
+        Initial output-referred gear states; zero by default.
+
+    Examples
+    --------
+    >>> from swg_actuator.robot.spec import single_joint_robot
+    >>> sim = RobotSimulator(single_joint_robot({'gear.backlash': 0.0},
+    ...                                         command_interfaces=('position',)))
+    >>> sim.set_command(0, 'position', 0.01)
+    >>> for _ in range(2000):
+    ...     sim.step(1e-3)
+    >>> abs(sim.outputs()[0, 0] - 0.01) < 1e-4
+    True
+    """
+
+    def __init__(self, spec: RobotSpec, state=None):
+        self.spec = spec
+        n = len(spec.joints)
+        self.n = n
+        self.values = [dict(j.values) for j in spec.joints]
+        self.P = np.zeros((n, dyn.N_PARAMS))
+        self.D = np.zeros((n, drive.N_DRIVE))
+        for j in range(n):
+            self._pack(j)
+        self.initial_state = (np.zeros((n, dyn.N_STATE)) if state is None
+                              else np.array(state, dtype=float).reshape(n, dyn.N_STATE))
+        self.X = self.initial_state.copy()
+        self.S = np.zeros((n, drive.N_DRIVE_STATE))
+        self.U = np.zeros((n, drive.N_COMMAND))
+        self.L = np.zeros(n)
+        self.stats = np.zeros((n, 3))
+        self.applied = np.zeros(n)
+        self._out = kernel.empty_outputs(n)
+        self.time = 0.0
+        self.hold()
+
+    def _pack(self, j: int) -> None:
+        v = self.values[j]
+        self.P[j] = to_vector(v)
+        ref = output_referred(v)
+        self.D[j] = drive.drive_vector(v, self.spec.joints[j].mode, ref['J_i'] + ref['J_o'])
+
+    # -- commands -----------------------------------------------------------------------
+    def hold(self) -> None:
+        """Command every joint to hold where it is (position = current, velocity/effort 0)."""
+        self.U[:, :] = 0.0
+        self.U[:, drive.U_POSITION] = self._feedback_positions()
+
+    def _feedback_positions(self) -> np.ndarray:
+        motor = self.D[:, drive.D_MOTOR_FB] != 0.0
+        return np.where(motor, self.X[:, dyn.X_TI], self.X[:, dyn.X_TO])
+
+    def set_command(self, joint: int, interface: str, value: float) -> None:
+        """Hold ``value`` on ``interface`` (position rad, velocity rad/s, effort N·m)."""
+        self.U[joint, _COMMAND_COLUMN[interface]] = value
+
+    def set_load(self, joint: int, torque: float) -> None:
+        """Set the external load torque T_l on joint ``joint``'s output (N·m)."""
+        self.L[joint] = torque
+
+    # -- stepping -----------------------------------------------------------------------
+    def step(self, dt: float) -> None:
+        """Advance every joint by ``dt`` s with the held commands and loads."""
+        kernel.advance_joints(self.X, self.P, self.D, self.S, self.U, self.L, float(dt),
+                              self.stats, self.applied)
+        self.time += dt
+
+    def outputs(self) -> np.ndarray:
+        """Return the (n, N_OUT) array of :func:`~swg_actuator.model.joints.joint_outputs`.
+
+        The array is reused by the next call; copy it to keep it.
+        """
+        kernel.joint_outputs(self.X, self.P, self.applied, self._out)
+        return self._out
+
+    def reset(self) -> None:
+        """Return to the initial state at time zero, drives cleared, holding position."""
+        self.X = self.initial_state.copy()
+        self.S[:, :] = 0.0
+        self.applied[:] = 0.0
+        self.time = 0.0
+        self.hold()
+
+    # -- parameters ---------------------------------------------------------------------
+    def check_parameters(self, joint: int, changes: Mapping[str, Any]) -> Dict[str, Any]:
+        """Return the joint's full values with ``changes``, or raise ParameterError."""
+        return validate_joint(changes, base=self.values[joint],
+                              joint=self.spec.joints[joint].name)
+
+    def set_parameters(self, joint: int, changes: Mapping[str, Any],
+                       checked: Optional[Dict[str, Any]] = None) -> None:
+        """Apply ``changes`` to joint ``joint``, re-mapping its state to keep stored energy.
+
+        ``checked`` is the result of :meth:`check_parameters` when the caller already
+        validated (sim_node validates in its on-set callback and applies after).
+        """
+        new_values = checked if checked is not None else self.check_parameters(joint, changes)
+        old_p = self.P[joint].copy()
+        self.values[joint] = new_values
+        self._pack(joint)
+        self.X[joint] = _remap_state(self.X[joint], old_p, self.P[joint])
+
+
+_COMMAND_COLUMN = {'position': drive.U_POSITION, 'velocity': drive.U_VELOCITY,
+                   'effort': drive.U_EFFORT}

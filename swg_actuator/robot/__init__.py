@@ -1,0 +1,1 @@
+"""Robots of strain-wave joints: their specification and their URDF description (no ROS)."""
