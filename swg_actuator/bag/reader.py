@@ -2,20 +2,25 @@
 
 Decoding uses ``mcap_ros2`` (schemas from the file itself), so no rclpy and no installed
 message packages are needed. Every failure a user can cause (wrong path, empty,
-truncated or non-MCAP file, missing topics) raises :class:`BagError` with a one-line
-message.
+truncated or non-MCAP file, bad metadata.yaml, missing topics) raises :class:`BagError`
+with a one-line message; damaged messages and chunks inside a readable file are skipped and
+counted (:meth:`BagReader.messages`), never fatal.
 """
 
 from dataclasses import dataclass
 from pathlib import Path
 import struct
 
+from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Chunk, Message, MessageIndex
+from mcap.stream_reader import breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 import yaml
 
-__all__ = ['BagReader', 'BagError', 'TopicInfo', 'BagMessage', 'MCAP_MAGIC']
+__all__ = ['BagReader', 'BagError', 'TopicInfo', 'BagMessage', 'MCAP_MAGIC',
+           'check_mcap_file']
 
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
@@ -61,8 +66,21 @@ class BagMessage:
     message: object = None
 
 
-def _check_mcap_file(f, bag):
-    """Raise BagError unless ``f`` is a non-empty, complete MCAP file."""
+# Smallest complete MCAP: magic, Header record (opcode, length, two empty strings),
+# Footer record (opcode, length, 20 bytes), magic.
+_MIN_MCAP_SIZE = 2 * len(MCAP_MAGIC) + (1 + 8 + 4 + 4) + (1 + 8 + 20)
+
+
+def check_mcap_file(f, bag):
+    """Raise BagError unless ``f`` is a non-empty, complete MCAP file.
+
+    Parameters
+    ----------
+    f : Path
+        Storage file.
+    bag : Path
+        The bag it belongs to (named in the ``recover`` hint).
+    """
     try:
         size = f.stat().st_size
     except OSError as exc:
@@ -75,10 +93,30 @@ def _check_mcap_file(f, bag):
             if len(head) < len(MCAP_MAGIC) and head == MCAP_MAGIC[:len(head)]:
                 raise BagError(f'{f} is truncated ({size} bytes, not even a header)')
             raise BagError(f'{f} is not an MCAP file (bad magic bytes)')
+        if size < _MIN_MCAP_SIZE:
+            # the magic alone (8 bytes) also "ends in the magic": not a complete file
+            raise BagError(f'{f} is truncated ({size} bytes, a complete MCAP has at least '
+                           f'{_MIN_MCAP_SIZE}): nothing to read or recover')
         fh.seek(max(0, size - len(MCAP_MAGIC)))
         if fh.read() != MCAP_MAGIC:
             raise BagError(f'{f} is truncated (no MCAP footer; recorder killed?): '
                            f'run "python -m swg_actuator.bag.recover {bag}"')
+
+
+def _relative_files(bag, meta_file, rel):
+    """Storage files named by metadata.yaml, refusing any outside the bag directory."""
+    if not isinstance(rel, list) or not all(isinstance(p, str) and p for p in rel):
+        raise BagError(f'{meta_file}: relative_file_paths = {rel!r} refused: must be a list '
+                       'of file names')
+    root = bag.resolve()
+    files = []
+    for p in rel:
+        f = (bag / p)
+        if Path(p).is_absolute() or root not in f.resolve().parents:
+            raise BagError(f'{meta_file}: relative_file_paths entry {p!r} refused: it points '
+                           f'outside the bag directory {bag}')
+        files.append(f)
+    return files
 
 
 class BagReader:
@@ -106,23 +144,29 @@ class BagReader:
         if not self.path.exists():
             raise BagError(f'bag not found: {self.path}')
         self.metadata = None
+        self.undecodable = {}
+        self.undecodable_errors = {}
+        self.damaged_chunks = []
+        self._decoders = {}
         if self.path.is_dir():
             meta_file = self.path / 'metadata.yaml'
             if meta_file.is_file():
                 try:
                     meta = yaml.safe_load(meta_file.read_text(encoding='utf-8'))
                     info = meta['rosbag2_bagfile_information']
+                    if not isinstance(info, dict):
+                        raise TypeError(type(info).__name__)
                     rel = info.get('relative_file_paths') or []
-                except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+                    storage = info.get('storage_identifier') or 'mcap'
+                except (OSError, UnicodeError, yaml.YAMLError, KeyError, TypeError) as exc:
                     raise BagError(f'{meta_file} is not rosbag2 metadata '
                                    f'({type(exc).__name__})') from None
                 self.metadata = info
-                if info.get('storage_identifier', 'mcap') != 'mcap':
-                    raise BagError(f'{self.path} uses storage '
-                                   f'"{info.get("storage_identifier")}", only mcap is read')
-                self.files = [self.path / p for p in rel]
+                if storage != 'mcap':
+                    raise BagError(f'{self.path} uses storage "{storage}", only mcap is read')
+                self.files = _relative_files(self.path, meta_file, rel)
                 for f in self.files:
-                    if not f.exists():
+                    if not f.is_file():
                         raise BagError(f'{f} listed in metadata.yaml does not exist')
             else:
                 self.files = sorted(self.path.glob('*.mcap'))
@@ -131,7 +175,7 @@ class BagReader:
         else:
             self.files = [self.path]
         for f in self.files:
-            _check_mcap_file(f, self.path)
+            check_mcap_file(f, self.path)
         self._read_summaries()
 
     def _read_summaries(self):
@@ -141,7 +185,7 @@ class BagReader:
             try:
                 with open(f, 'rb') as fh:
                     summary = make_reader(fh).get_summary()
-            except (McapError, struct.error, ValueError, EOFError) as exc:
+            except (McapError, struct.error, ValueError, EOFError, OSError) as exc:
                 raise BagError(f'{f} is damaged ({type(exc).__name__}: {exc}); try '
                                f'"python -m swg_actuator.bag.recover {self.path}"') from None
             if summary is None:
@@ -198,7 +242,13 @@ class BagReader:
         return resolved
 
     def messages(self, topics=None, decode=True):
-        """Iterate messages in log-time order per file.
+        """Iterate messages, chunk by chunk (chunks in start-time order, log-time order inside).
+
+        A damaged message or chunk does not end the iteration: a message whose CDR does not
+        decode is skipped and counted in :attr:`undecodable` (per topic, first error in
+        :attr:`undecodable_errors`); a chunk that fails to decompress or its CRC is skipped
+        and described in :attr:`damaged_chunks` (with the messages its index says it
+        held). Both are reset at the start of every iteration.
 
         Parameters
         ----------
@@ -212,33 +262,96 @@ class BagReader:
         BagMessage
         """
         wanted = None if topics is None else set(topics)
+        self.undecodable = {}
+        self.undecodable_errors = {}
+        self.damaged_chunks = []
         factory = DecoderFactory()
-        decoders = {}
         for f in self.files:
             try:
                 with open(f, 'rb') as fh:
                     reader = make_reader(fh)
-                    for schema, channel, msg in reader.iter_messages(
-                            topics=None if wanted is None else list(wanted),
-                            log_time_order=True):
-                        obj = None
-                        if decode:
-                            dec = decoders.get(channel.id)
-                            if dec is None:
-                                dec = factory.decoder_for(channel.message_encoding, schema)
-                                if dec is None:
-                                    raise BagError(f'{f}: no decoder for channel '
-                                                   f'{channel.topic} '
-                                                   f'({channel.message_encoding})')
-                                decoders[channel.id] = dec
-                            obj = dec(msg.data)
-                        yield BagMessage(channel.topic, schema.name if schema else '',
-                                         msg.log_time, msg.publish_time, msg.data, obj)
+                    summary = reader.get_summary()
+                    if summary is None or not summary.chunk_indexes:
+                        records = (m for _, _, m in reader.iter_messages(log_time_order=True))
+                        yield from self._decoded(f, summary, records, wanted, decode, factory)
+                        continue
+                    for ci in sorted(summary.chunk_indexes,
+                                     key=lambda c: (c.message_start_time, c.chunk_start_offset)):
+                        if wanted is not None and not any(
+                                summary.channels[c].topic in wanted
+                                for c in ci.message_index_offsets if c in summary.channels):
+                            continue
+                        msgs = self._chunk_messages(fh, f, summary, ci)
+                        yield from self._decoded(f, summary, msgs, wanted, decode, factory)
             except BagError:
                 raise
-            except (McapError, struct.error, ValueError, EOFError, IndexError) as exc:
+            except (McapError, struct.error, ValueError, EOFError, IndexError, OSError) as exc:
                 raise BagError(f'{f}: cannot read messages ({type(exc).__name__}: '
                                f'{exc})') from None
+
+    def _chunk_messages(self, fh, f, summary, ci):
+        """Messages of one chunk in log-time order, or [] (recorded as damaged)."""
+        try:
+            fh.seek(ci.chunk_start_offset + 1 + 8)
+            chunk = Chunk.read(ReadDataStream(fh))
+            records = breakup_chunk(chunk, validate_crc=True)
+        except Exception as exc:  # noqa: BLE001 - zstd/lz4/CRC/struct: the chunk is unusable
+            lost = {}
+            for cid, off in ci.message_index_offsets.items():
+                try:
+                    fh.seek(off + 1 + 8)
+                    n = len(MessageIndex.read(ReadDataStream(fh)).records)
+                except Exception:  # noqa: BLE001 - index damaged too: count unknown
+                    n = None
+                ch = summary.channels.get(cid)
+                lost[ch.topic if ch else f'channel {cid}'] = n
+            self.damaged_chunks.append({
+                'file': str(f), 'offset': ci.chunk_start_offset,
+                'start_ns': ci.message_start_time, 'end_ns': ci.message_end_time,
+                'error': f'{type(exc).__name__}: {exc}'.splitlines()[0][:200],
+                'messages_lost': lost})
+            return []
+        msgs = [r for r in records if isinstance(r, Message)]
+        msgs.sort(key=lambda m: m.log_time)
+        return msgs
+
+    def _decoded(self, f, summary, records, wanted, decode, factory):
+        """Decode ``records`` into BagMessages; undecodable ones are counted and skipped."""
+        decoders = self._decoders.setdefault(str(f), {})
+        for msg in records:
+            channel = summary.channels.get(msg.channel_id) if summary else None
+            if channel is None:
+                self._undecodable(f'channel {msg.channel_id}', 'channel not in the summary')
+                continue
+            if wanted is not None and channel.topic not in wanted:
+                continue
+            schema = summary.schemas.get(channel.schema_id)
+            obj = None
+            if decode:
+                dec = decoders.get(channel.id)
+                if dec is None:
+                    try:
+                        dec = factory.decoder_for(channel.message_encoding, schema)
+                    except Exception as exc:  # noqa: BLE001 - a schema mcap_ros2 cannot parse
+                        dec = None
+                        why = f'schema: {type(exc).__name__}: {exc}'
+                    else:
+                        why = f'no decoder for {channel.message_encoding}'
+                    decoders[channel.id] = dec or why
+                if isinstance(dec, str):
+                    self._undecodable(channel.topic, dec)
+                    continue
+                try:
+                    obj = dec(msg.data)
+                except Exception as exc:  # noqa: BLE001 - untrusted bytes: any decode failure
+                    self._undecodable(channel.topic, f'{type(exc).__name__}: {exc}')
+                    continue
+            yield BagMessage(channel.topic, schema.name if schema else '',
+                             msg.log_time, msg.publish_time, msg.data, obj)
+
+    def _undecodable(self, topic, why):
+        self.undecodable[topic] = self.undecodable.get(topic, 0) + 1
+        self.undecodable_errors.setdefault(topic, why.splitlines()[0][:200])
 
     def close(self):
         """Nothing to release (files are opened per iteration); kept for symmetry."""

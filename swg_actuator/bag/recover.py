@@ -7,8 +7,10 @@ Usage::
 A killed recorder leaves an MCAP without summary and footer. This tool reads the file
 sequentially with the mcap stream reader until the first incomplete record, rewrites the
 records it got into a complete MCAP (the damaged original is kept as
-``<file>.truncated``) and writes ``metadata.yaml`` with the real counts. A complete bag
-only gets its metadata.yaml regenerated.
+``<file>.truncated``, or ``<file>.truncated.N`` when an earlier recovery's original is
+already there: nothing is overwritten) and writes ``metadata.yaml`` with the real counts.
+A complete bag only gets its metadata.yaml regenerated. A file too short to hold any
+record (e.g. the 8-byte magic alone) is refused: there is nothing to recover.
 """
 
 import argparse
@@ -23,10 +25,10 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 import yaml
 
-from .reader import _check_mcap_file, BagError, MCAP_MAGIC
+from .reader import BagError, check_mcap_file, MCAP_MAGIC
 from .writer import metadata_dict, write_metadata
 
-__all__ = ['recover', 'RecoveryReport', 'qos_to_v9', 'main']
+__all__ = ['recover', 'RecoveryReport', 'qos_to_v9', 'pending_records', 'main']
 
 # metadata v8 and older (and MCAP channel metadata written by older rosbag2) store QoS
 # policies as rmw enum integers; v9 wants their names.
@@ -71,6 +73,8 @@ class RecoveryReport:
         Storage files in the rebuilt bag.
     rebuilt : list of str
         Files that were truncated and rewritten.
+    kept : list of str
+        Where each rebuilt file's damaged original was kept (same order as ``rebuilt``).
     message_count : int
         Messages in the bag after recovery.
     counts : dict
@@ -80,6 +84,7 @@ class RecoveryReport:
     bag: Path
     files: list = field(default_factory=list)
     rebuilt: list = field(default_factory=list)
+    kept: list = field(default_factory=list)
     message_count: int = 0
     counts: dict = field(default_factory=dict)
 
@@ -97,6 +102,11 @@ def _scan(path):
             except Exception:  # noqa: BLE001 - any failure marks the end of usable data
                 return
             yield rec
+
+
+def pending_records(path):
+    """Count the schema, channel and message records readable from a (truncated) MCAP."""
+    return sum(isinstance(r, (Schema, Channel, Message)) for r in _scan(path))
 
 
 def _salvage(src, dst):
@@ -136,10 +146,27 @@ def _salvage(src, dst):
     return topics, start, end
 
 
+def _keep_name(f):
+    """First free name of ``<file>.truncated``, ``<file>.truncated.1``, ... for the original."""
+    cand = f.with_name(f.name + '.truncated')
+    n = 0
+    while cand.exists():
+        n += 1
+        cand = f.with_name(f'{f.name}.truncated.{n}')
+    return cand
+
+
 def _summarize(path):
     """Topics and time range of a complete MCAP from its summary section."""
-    with open(path, 'rb') as fh:
-        s = make_reader(fh).get_summary()
+    try:
+        with open(path, 'rb') as fh:
+            s = make_reader(fh).get_summary()
+    except Exception as exc:  # noqa: BLE001 - mcap raises many types on a damaged summary
+        raise BagError(f'{path} has a footer but its summary is damaged '
+                       f'({type(exc).__name__}); move it aside and rerun to salvage its '
+                       'chunks') from None
+    if s is None or s.statistics is None:
+        raise BagError(f'{path} has no summary statistics; cannot count its messages')
     counts = s.statistics.channel_message_counts
     topics = [{'name': c.topic, 'type': s.schemas[c.schema_id].name,
                'serialization_format': c.message_encoding,
@@ -182,22 +209,32 @@ def recover(bag):
     all_topics, file_infos = {}, []
     for f in files:
         try:
-            _check_mcap_file(f, bag)
+            check_mcap_file(f, bag)
             complete = True
         except BagError:
             with open(f, 'rb') as fh:
                 head = fh.read(len(MCAP_MAGIC))
+                rest = fh.read(1)
             if head != MCAP_MAGIC:
                 raise BagError(f'{f} is not MCAP data, cannot recover it') from None
+            if not rest:
+                raise BagError(f'{f} holds only the MCAP magic ({len(head)} bytes): no '
+                               'record was written, nothing to recover') from None
             complete = False
         if complete:
             topics, start, end = _summarize(f)
         else:
             tmp = f.with_name(f.name + '.recovering')
             topics, start, end = _salvage(f, tmp)
-            os.replace(f, f.with_name(f.name + '.truncated'))
+            if not topics and not pending_records(f):
+                tmp.unlink()
+                raise BagError(f'{f} holds no complete record after its header: nothing to '
+                               'recover (left unchanged)')
+            keep = _keep_name(f)
+            os.replace(f, keep)
             os.replace(tmp, f)
             report.rebuilt.append(f.name)
+            report.kept.append(keep.name)
         n = sum(t['message_count'] for t in topics)
         file_infos.append({'path': f.name, 'start_ns': start or 0, 'end_ns': end or 0,
                            'message_count': n})
@@ -224,7 +261,9 @@ def main(argv=None):
     except BagError as exc:
         print(f'recover: error: {exc}', file=sys.stderr)
         return 2
-    what = f'rebuilt {", ".join(rep.rebuilt)}' if rep.rebuilt else 'storage was complete'
+    what = (', '.join(f'rebuilt {r} (damaged original kept as {k})'
+                      for r, k in zip(rep.rebuilt, rep.kept))
+            if rep.rebuilt else 'storage was complete')
     print(f'{rep.bag}: {what}; {rep.message_count} messages; metadata.yaml rewritten')
     for name, n in sorted(rep.counts.items()):
         print(f'  {name}: {n}')
