@@ -42,9 +42,18 @@ from swg_actuator.nodes.raw_message import JointStateView, parse_joint_state, Ra
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
 
-__all__ = ['ControllerNode', 'main']
+__all__ = ['ControllerNode', 'command_message', 'main']
 
 _QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def command_message(input_joint: str) -> RawMessage:
+    """Return the joint_commands message: ``input_joint`` with one effort (T_m, N·m).
+
+    Serialized once, stamp and effort patched per command (see RawMessage).
+    """
+    return RawMessage(JointState(name=[input_joint]), stamp=lambda m: m.header.stamp,
+                      sequences=[(lambda m, v: setattr(m, 'effort', v), 1)])
 
 
 class ControllerNode(Node):
@@ -73,10 +82,7 @@ class ControllerNode(Node):
         self.error = 0.0
         self._index = ((), 0, 1)
 
-        # Serialized once, stamp and effort patched per command (see RawMessage).
-        self.cmd_raw = RawMessage(JointState(name=[self.input_joint]),
-                                  stamp=lambda m: m.header.stamp,
-                                  sequences=[(lambda m, v: setattr(m, 'effort', v), 1)])
+        self.cmd_raw = command_message(self.input_joint)
         self.cmd_pub = self.create_publisher(JointState, 'joint_commands', _QOS)
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
         # Read by the control thread directly (see swg_actuator.nodes.polling).

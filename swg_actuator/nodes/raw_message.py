@@ -13,27 +13,106 @@ overwritten in place.
 The offsets are not computed from CDR alignment rules by hand: the prototype is
 serialized with distinctive sentinel values in the fields that change, and each
 sentinel must occur exactly once in the bytes, so the layout comes from the
-same typesupport that ``publish(msg)`` would use.  ``test_raw_message.py``
-checks that the patched bytes decode to the equal message.  (They are not
-compared byte for byte with ``serialize_message``: its alignment padding is
-uninitialised memory.)
+same typesupport that ``publish(msg)`` would use.
+
+Length.  ``serialize_message`` returns a buffer sized by Fast-CDR's *estimate*,
+which pads before the elements of every empty float64 sequence as if it held
+one: a JointState with ``position = velocity = []`` and one effort comes back as
+68 bytes whose last 8 are uninitialised memory, while ``publish(msg)`` puts the
+exact 60 on the wire (measured on 2026-12-15 with rclpy 7.1.6 / rmw_fastrtps_cpp
+8.4.3).  Strict readers (``rosbags``) refuse the longer form.  So the template is
+cut to the canonical XCDR1 length, which :func:`cdr_layout` computes by walking
+the message's rosidl introspection (alignment relative to the end of the 4-byte
+encapsulation header, no padding for an empty sequence), and its alignment
+padding is zeroed, so the bytes equal what an independent CDR serializer writes.
+The cut template is decoded once by the typesupport and compared with the
+prototype, so a wrong walk cannot go unnoticed.
 """
 
 import struct
-from typing import Callable, NamedTuple, Sequence
+from typing import Callable, List, NamedTuple, Sequence, Tuple
 
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
+from rosidl_parser.definition import (AbstractNestedType, AbstractSequence, AbstractString,
+                                      AbstractWString, BasicType, NamespacedType)
 
-__all__ = ['RawMessage', 'JointStateView', 'parse_joint_state']
+__all__ = ['RawMessage', 'JointStateView', 'parse_joint_state', 'cdr_layout']
 
 # Sentinels: values no real field of the prototype holds (subnormal-ish doubles
 # with distinct mantissas, and an improbable int32/uint32 pair for the stamp).
 _SEC = 0x5A5EC0DE
 _NSEC = 987_654_321
 
+#: Bytes of each rosidl basic type in CDR (``long double`` and ``wchar`` have no
+#: single portable size and occur in no message the nodes publish).
+_CDR_SIZE = {'boolean': 1, 'octet': 1, 'char': 1, 'uint8': 1, 'int8': 1,
+             'int16': 2, 'uint16': 2, 'int32': 4, 'uint32': 4, 'float': 4,
+             'int64': 8, 'uint64': 8, 'double': 8}
+
 
 def _sentinel(k: int) -> float:
     return (k + 1) * 1.234567891234567e-300
+
+
+def cdr_layout(msg) -> Tuple[int, List[Tuple[int, int]]]:
+    """Return the canonical XCDR1 length of ``msg`` and its alignment-padding ranges.
+
+    Each primitive of size ``n`` starts at a multiple of ``n`` counted from the end
+    of the 4-byte encapsulation header; a string or sequence is a uint32 length
+    followed by its elements (a string's length counts its NUL); an empty sequence
+    has no element and therefore no padding after its length.
+
+    Parameters
+    ----------
+    msg : rosidl message
+        Any message built from basic types, strings, nested messages, arrays and
+        sequences of them (no wide strings).
+
+    Returns
+    -------
+    length : int
+        Bytes, encapsulation header included (what ``publish(msg)`` puts on the wire).
+    padding : list of (start, stop)
+        Byte ranges (header included) that hold alignment padding.
+
+    Examples
+    --------
+    >>> from sensor_msgs.msg import JointState
+    >>> cdr_layout(JointState(name=['input_joint'], effort=[1.0]))[0]
+    60
+    """
+    pads: List[Tuple[int, int]] = []
+    end = _walk(msg, NamespacedType((), type(msg).__name__), 0, pads)
+    return 4 + end, [(4 + a, 4 + b) for a, b in pads]
+
+
+def _align(pos, n, pads):
+    pad = -pos % n
+    if pad:
+        pads.append((pos, pos + pad))
+    return pos + pad
+
+
+def _walk(value, kind, pos, pads):
+    if isinstance(kind, BasicType):
+        n = _CDR_SIZE.get(kind.typename)
+        if n is None:
+            raise TypeError(f'CDR size of {kind.typename} is not defined here')
+        return _align(pos, n, pads) + n
+    if isinstance(kind, AbstractWString):
+        raise TypeError('wide strings are not supported')
+    if isinstance(kind, AbstractString):
+        return _align(pos, 4, pads) + 4 + len(value.encode()) + 1
+    if isinstance(kind, AbstractNestedType):
+        if isinstance(kind, AbstractSequence):
+            pos = _align(pos, 4, pads) + 4
+        for item in value:
+            pos = _walk(item, kind.value_type, pos, pads)
+        return pos
+    # A nested message: its fields in declaration order.
+    for name, field_kind in zip(value.get_fields_and_field_types(), value.SLOT_TYPES):
+        pos = _walk(getattr(value, name), field_kind, pos, pads)
+    return pos
 
 
 class RawMessage:
@@ -53,6 +132,12 @@ class RawMessage:
     sequences : sequence of (callable(msg, list), int)
         Float64 sequence fields of fixed length: setter and length.  Their elements
         become slots after those of ``setters``, in order.
+
+    Attributes
+    ----------
+    template : bytes
+        The canonical serialization of the prototype with the sentinels in place
+        (length from :func:`cdr_layout`, padding zeroed).
 
     Examples
     --------
@@ -75,8 +160,22 @@ class RawMessage:
         if stamp is not None:
             st = stamp(prototype)
             st.sec, st.nanosec = _SEC, _NSEC
-        self.template = bytes(serialize_message(prototype))
-        self._buf = bytearray(self.template)
+        serialized = bytes(serialize_message(prototype))
+        if serialized[:2] != b'\x00\x01':
+            # Encapsulation CDR_LE is what '<' packing assumes.
+            raise ValueError(f'unexpected CDR encapsulation {serialized[:4].hex()}')
+        length, padding = cdr_layout(prototype)
+        if length > len(serialized):
+            raise ValueError(f'{type(prototype).__name__}: canonical CDR length {length} '
+                             f'exceeds the {len(serialized)} bytes serialized')
+        buf = bytearray(serialized[:length])
+        for a, b in padding:
+            buf[a:b] = bytes(b - a)
+        if deserialize_message(bytes(buf), type(prototype)) != prototype:
+            raise ValueError(f'{type(prototype).__name__}: the canonical CDR cut does not '
+                             'decode to the prototype')
+        self.template = bytes(buf)
+        self._buf = buf
         self._slots = [self._find(struct.pack('<d', _sentinel(j)), f'slot {j}')
                        for j in range(k)]
         self._stamp = None
@@ -86,9 +185,6 @@ class RawMessage:
             if nsec != sec + 4:
                 raise ValueError('stamp.sec and stamp.nanosec are not adjacent')
             self._stamp = sec
-        if self.template[:2] != b'\x00\x01':
-            # Encapsulation CDR_LE is what '<' packing assumes.
-            raise ValueError(f'unexpected CDR encapsulation {self.template[:4].hex()}')
 
     def _find(self, pattern: bytes, what: str) -> int:
         at = self.template.find(pattern)
@@ -119,8 +215,15 @@ class JointStateView(NamedTuple):
     effort: tuple
 
 
-_U32 = struct.Struct('<I')
-_STAMP = struct.Struct('<iI')
+# Encapsulation identifiers (first two bytes) of plain XCDR1: byte order of the body.
+_BYTE_ORDER = {b'\x00\x01': '<', b'\x00\x00': '>'}
+_U32 = {e: struct.Struct(e + 'I') for e in '<>'}
+_STAMP = {e: struct.Struct(e + 'iI') for e in '<>'}
+_NS_PER_S = 1_000_000_000
+
+
+def _malformed(why: str) -> ValueError:
+    return ValueError(f'malformed JointState: {why}')
 
 
 def parse_joint_state(data: bytes) -> JointStateView:
@@ -128,50 +231,83 @@ def parse_joint_state(data: bytes) -> JointStateView:
 
     Taking a message as bytes and reading it here costs about a fifth of
     rclpy's typed take (≈ 35 µs for a JointState on this machine), which at
-    1 kHz is several percent of a core per subscription.  Layout (XCDR1, little
-    endian, alignment counted from the end of the 4-byte encapsulation header)::
+    1 kHz is several percent of a core per subscription.  Layout (XCDR1, either
+    byte order, alignment counted from the end of the 4-byte encapsulation header)::
 
         int32 sec, uint32 nanosec, string frame_id,
         string[] name, float64[] position, float64[] velocity, float64[] effort
 
-    Big-endian payloads (encapsulation 0x0000) go through ``deserialize_message``.
+    The bytes come from the wire and are untrusted: every length is checked
+    against the data before anything is read or allocated (a 4-byte count of
+    2³² − 1 costs nothing), strings must be NUL-terminated UTF-8, and
+    ``nanosec`` must be below 10⁹.  Trailing bytes after the effort array are
+    ignored, as Fast-CDR does.  The arrays are returned as sent: whether their
+    lengths match ``name`` is for the reader to judge.
 
     Raises
     ------
     ValueError
-        Truncated or inconsistent data.
+        For any data that is not such a JointState (and nothing else, whatever
+        the bytes).
     """
-    if data[:2] != b'\x00\x01':
-        from rclpy.serialization import deserialize_message
-        from sensor_msgs.msg import JointState
-        m = deserialize_message(data, JointState)
-        return JointStateView(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
-                              tuple(m.name), tuple(m.position), tuple(m.velocity),
-                              tuple(m.effort))
+    if not isinstance(data, bytes):
+        try:
+            data = bytes(data)
+        except TypeError as exc:
+            raise _malformed(f'{type(data).__name__} is not bytes') from exc
+    end = len(data)
+    order = _BYTE_ORDER.get(data[:2])
+    if order is None:
+        raise _malformed(f'encapsulation {data[:4].hex() or "(empty)"} is not XCDR1 '
+                         '(0000 big-endian or 0001 little-endian)')
+    if end < 16:
+        raise _malformed(f'truncated: {end} bytes, the stamp and frame_id need 16')
+    u32 = _U32[order]
+    sec, nsec = _STAMP[order].unpack_from(data, 4)
+    if nsec >= _NS_PER_S:
+        raise _malformed(f'header.stamp.nanosec = {nsec} refused: must be below 10^9')
+    (n,) = u32.unpack_from(data, 12)
+    if n < 1 or n > end - 16:
+        raise _malformed(f'frame_id length {n} at byte 12 does not fit {end} bytes')
+    pos = 16 + n                              # past frame_id (length includes NUL)
+    if data[pos - 1] != 0:
+        raise _malformed('frame_id is not NUL-terminated')
+    pos += -pos % 4                           # 4 ≡ 0 (mod 4): absolute = relative here
+    if pos + 4 > end:
+        raise _malformed(f'truncated at byte {pos} (name count)')
+    (count,) = u32.unpack_from(data, pos)
+    pos += 4
+    if count > (end - pos) // 5:              # each name takes at least 5 bytes
+        raise _malformed(f'name count {count} does not fit {end} bytes')
+    names = []
     try:
-        sec, nsec = _STAMP.unpack_from(data, 4)
-        (n,) = _U32.unpack_from(data, 12)
-        pos = 16 + n                              # past frame_id (length includes NUL)
-        pos += -pos % 4                           # 16 ≡ 0 (mod 4) relative to offset 4
-        (count,) = _U32.unpack_from(data, pos)
-        pos += 4
-        names = []
         for _ in range(count):
             pos += -pos % 4
-            (n,) = _U32.unpack_from(data, pos)
+            if pos + 4 > end:
+                raise _malformed(f'truncated at byte {pos} (name length)')
+            (n,) = u32.unpack_from(data, pos)
+            if n < 1 or n > end - pos - 4:
+                raise _malformed(f'name length {n} at byte {pos} does not fit {end} bytes')
+            if data[pos + 3 + n] != 0:
+                raise _malformed(f'name at byte {pos} is not NUL-terminated')
             names.append(data[pos + 4:pos + 3 + n].decode())
             pos += 4 + n
-        arrays = []
-        for _ in range(3):
-            pos += -pos % 4
-            (count,) = _U32.unpack_from(data, pos)
-            pos += 4
-            if count:
-                pos += -(pos - 4) % 8             # float64 alignment (none for an empty one)
-            arrays.append(struct.unpack_from(f'<{count}d', data, pos))
+    except UnicodeDecodeError as exc:
+        raise _malformed(f'name is not UTF-8 ({exc.reason} at byte {pos + 4 + exc.start})'
+                         ) from None
+    arrays = []
+    for field in ('position', 'velocity', 'effort'):
+        pos += -pos % 4
+        if pos + 4 > end:
+            raise _malformed(f'truncated at byte {pos} ({field} count)')
+        (count,) = u32.unpack_from(data, pos)
+        pos += 4
+        if count:
+            pos += -(pos - 4) % 8             # float64 alignment (none for an empty one)
+            if count > (end - pos) // 8:
+                raise _malformed(f'{field} count {count} does not fit {end} bytes')
+            arrays.append(struct.unpack_from(f'{order}{count}d', data, pos))
             pos += 8 * count
-    except (struct.error, UnicodeDecodeError) as exc:
-        raise ValueError(f'malformed JointState: {exc}') from exc
-    if pos > len(data):
-        raise ValueError('malformed JointState: truncated')
-    return JointStateView(sec * 1_000_000_000 + nsec, tuple(names), *arrays)
+        else:
+            arrays.append(())
+    return JointStateView(sec * _NS_PER_S + nsec, tuple(names), *arrays)

@@ -35,7 +35,17 @@ from swg_actuator.nodes.raw_message import RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
 
-__all__ = ['SetpointNode', 'main']
+__all__ = ['SetpointNode', 'main', 'setpoint_message']
+
+
+def setpoint_message(output_joint: str) -> RawMessage:
+    """Return the setpoint message: ``output_joint`` with θ_ref (rad) and ω_ref (rad/s).
+
+    Serialized once, stamp and values patched per period (see RawMessage).
+    """
+    return RawMessage(JointState(name=[output_joint]), stamp=lambda m: m.header.stamp,
+                      sequences=[(lambda m, x: setattr(m, 'position', x), 1),
+                                 (lambda m, x: setattr(m, 'velocity', x), 1)])
 
 
 class SetpointNode(Node):
@@ -50,11 +60,7 @@ class SetpointNode(Node):
         self.sim_time = self.get_parameter('use_sim_time').value
         self.t0_ns = None
         self.count = 0
-        # Serialized once, stamp and values patched per period (see RawMessage).
-        self.raw = RawMessage(JointState(name=[v['output_joint']]),
-                              stamp=lambda m: m.header.stamp,
-                              sequences=[(lambda m, x: setattr(m, 'position', x), 1),
-                                         (lambda m, x: setattr(m, 'velocity', x), 1)])
+        self.raw = setpoint_message(v['output_joint'])
         self.pub = self.create_publisher(
             JointState, 'setpoint', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
