@@ -55,7 +55,7 @@ def qos_to_yaml(profiles):
     return yaml.safe_dump(list(profiles), sort_keys=False, default_flow_style=False).strip()
 
 
-def metadata_dict(files, topics, storage_identifier='mcap'):
+def metadata_dict(files, topics, storage_identifier='mcap', custom_data=None):
     """Build the ``rosbag2_bagfile_information`` mapping (version 9).
 
     Parameters
@@ -65,6 +65,8 @@ def metadata_dict(files, topics, storage_identifier='mcap'):
     topics : list of dict
         ``{'name', 'type', 'serialization_format', 'offered_qos_profiles' (list),
         'type_description_hash', 'message_count'}`` per topic.
+    custom_data : dict of str to str, optional
+        rosbag2's free-form string map (None is written as null, as rosbag2 does).
 
     Returns
     -------
@@ -99,7 +101,8 @@ def metadata_dict(files, topics, storage_identifier='mcap'):
                                             if f['message_count'] else 0)},
             'message_count': int(f['message_count']),
         } for f in files],
-        'custom_data': None,
+        'custom_data': ({str(k): str(v) for k, v in custom_data.items()}
+                        if custom_data else None),
         'ros_distro': 'jazzy',
     }}
 
@@ -177,6 +180,7 @@ class BagWriter:
         self._start_ns = None
         self._end_ns = None
         self._count = 0
+        self._custom_data = None
         self.flush_interval = float(flush_interval)
         self.metadata_interval = float(metadata_interval)
         self._last_flush = time.monotonic()
@@ -306,6 +310,11 @@ class BagWriter:
         """Messages written per topic, ``{name: count}``."""
         return {name: t.count for name, t in self._topics.items()}
 
+    def set_custom_data(self, data):
+        """Set metadata.yaml's ``custom_data`` (str → str), written at the next rewrite."""
+        with self._lock:
+            self._custom_data = {str(k): str(v) for k, v in data.items()} or None
+
     def _metadata(self):
         files = [{'path': self.file_name, 'start_ns': self._start_ns or 0,
                   'end_ns': self._end_ns or 0, 'message_count': self._count}]
@@ -313,7 +322,7 @@ class BagWriter:
                    'serialization_format': t.serialization_format,
                    'offered_qos_profiles': t.qos, 'type_description_hash': t.hash,
                    'message_count': t.count} for t in self._topics.values()]
-        return metadata_dict(files, topics)
+        return metadata_dict(files, topics, custom_data=self._custom_data)
 
     def _write_metadata(self):
         self._last_meta = time.monotonic()

@@ -1,0 +1,396 @@
+"""Topic recorder core: what was recorded, skipped and missed, per topic (no ROS import).
+
+The ROS side (``nodes/recorder_loop.py``) takes serialized messages from the
+subscriptions and hands each one here with its DDS source timestamp; this module
+decides and counts:
+
+* **re-delivered history** – after a re-subscription (to switch durability or
+  reliability) transient-local publishers hand their history over again; a message
+  whose source timestamp was already handled on the topic is skipped and counted
+  (``duplicates``).  Older history (published before the first reader matched) is
+  new and recorded.
+* **malformed messages** – data the node could not decode is not written (a strict
+  reader such as ``rosbags`` would refuse the whole topic) and counted with the reason.
+* **stamp gaps** – on a topic with a header stamp at a steady rate, the nominal period
+  p is learned from the first deltas; a delta Δ > 1.5 p between consecutive stamps is
+  a gap of ``round(Δ / p) − 1`` missing messages.
+* **lag behind live** – ``now − newest stamp recorded`` per topic.
+
+The counts go to ``/diagnostics`` (through the node) and into the bag's
+``custom_data`` (rosbag2 ``metadata.yaml``), see :meth:`TopicRecorder.custom_data`.
+"""
+
+from collections import deque
+import struct
+import threading
+from typing import Callable, Dict, List, Optional
+
+from .schema import message_definition, SchemaError
+from .writer import BagWriteError
+
+__all__ = ['LOOP_TOPIC_TYPES', 'DEFAULT_RECORDED_TOPICS', 'header_stamp_ns', 'has_stamp',
+           'StampGaps', 'TopicStats', 'TopicRecorder']
+
+#: Types of the loop's topics: subscribed before any publisher is up, so nothing of the
+#: first second is lost.  Add a topic of the loop here (and nowhere else) to record it
+#: by default; topics not listed are typed from the graph when they appear.
+LOOP_TOPIC_TYPES = {
+    'joint_states': 'sensor_msgs/msg/JointState',
+    'motor_states': 'sensor_msgs/msg/JointState',
+    'joint_commands': 'sensor_msgs/msg/JointState',
+    'setpoint': 'sensor_msgs/msg/JointState',
+    'gear_torque': 'geometry_msgs/msg/WrenchStamped',
+    'motor_torque': 'geometry_msgs/msg/WrenchStamped',
+    'gear_deflection': 'geometry_msgs/msg/Vector3Stamped',
+    'analysis/phase_lag': 'std_msgs/msg/Float64',
+    '/diagnostics': 'diagnostic_msgs/msg/DiagnosticArray',
+    '/parameter_events': 'rcl_interfaces/msg/ParameterEvent',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+}
+#: analyzer_node's default ``topics``: the loop's topics plus ``load_torque`` (stamped
+#: or plain, typed from the graph).  ``/parameter_events`` lets offline analysis split a
+#: bag at parameter changes.
+DEFAULT_RECORDED_TOPICS = tuple(LOOP_TOPIC_TYPES) + ('load_torque',)
+
+_STAMP_LE = struct.Struct('<iI')
+_STAMP_BE = struct.Struct('>iI')
+_STAMP_FIELDS = ('std_msgs/Header', 'builtin_interfaces/Time')
+
+
+def header_stamp_ns(data: bytes) -> Optional[int]:
+    """Return the leading stamp of a serialized message (ns), or None if too short.
+
+    A message whose first field is a ``std_msgs/Header`` (or a ``builtin_interfaces/
+    Time``, as rosgraph_msgs/Clock) starts, after the 4-byte encapsulation header,
+    with ``int32 sec, uint32 nanosec``; byte 1 of the encapsulation is odd for little
+    endian (CDR_LE 0x01, PL_CDR_LE 0x03, ...).  stamp = sec·10⁹ + nanosec.
+
+    Examples
+    --------
+    >>> header_stamp_ns(bytes([0, 1, 0, 0]) + struct.pack('<iI', 2, 5))
+    2000000005
+    """
+    if len(data) < 12:
+        return None
+    sec, nsec = (_STAMP_LE if data[1] & 1 else _STAMP_BE).unpack_from(data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def has_stamp(type_name: str) -> bool:
+    """Return True if messages of ``type_name`` begin with a Header or a Time.
+
+    Unknown types (no installed definition) count as unstamped.
+    """
+    try:
+        text = message_definition(type_name)
+    except SchemaError:
+        return False
+    for line in text.splitlines():
+        line = line.split('#', 1)[0].strip()
+        if line:
+            return line.split()[0] in _STAMP_FIELDS
+    return False
+
+
+class StampGaps:
+    """Messages missing from a steady-rate stream, from its header stamps.
+
+    The nominal period p is the median of the first ``learn`` positive deltas, taken
+    only if the stream is steady (three quarters of them within 25 % of the median);
+    an unsteady topic (``/diagnostics`` from several nodes) gets no gap count.
+
+    A delta Δ > ``tolerance``·p between consecutive stamps is a gap (``gaps``).  Its
+    missing messages are counted from the stamp a before it over the next ``settle``
+    messages: ``round((s − a)/p) − seen since a``, the smallest value of that window.
+    On a stream stamped on a grid (sim_node) that is ``round(Δ/p) − 1``; on one
+    stamped with a jittery clock, a late message followed by a burst is no loss; and a
+    short window keeps an error of p from adding up.
+
+    A stamp more than ``restart_periods`` periods older than the newest starts a new
+    time base (publisher restarted); one less far back is out of order (counted; it
+    fills a gap still in its window).  Eight consecutive equal gaps are a rate change:
+    they are not counted and p becomes their delta.
+
+    Parameters
+    ----------
+    learn : int
+        Deltas used to learn p.
+    tolerance : float
+        Gap threshold in periods (1.5: half a period of jitter is not a gap).
+    restart_periods : float
+        A step back larger than this (in periods) starts a new time base.
+    settle : int
+        Messages after the last gap over which its missing count is settled.
+    """
+
+    def __init__(self, learn=32, tolerance=1.5, restart_periods=1000.0, settle=16):
+        self.learn = int(learn)
+        self.tolerance = float(tolerance)
+        self.restart_periods = float(restart_periods)
+        self.settle = int(settle)
+        self.period_ns = 0
+        self.gaps = 0
+        self.out_of_order = 0
+        self.restarts = 0
+        self.rate_changes = 0
+        self.newest_ns = None
+        self._committed = 0
+        self._stamps: List[int] = []       # learning: the first stamps
+        self._open = None                  # [anchor a, seen since a, deficits, left, gaps]
+
+    @property
+    def missing(self) -> int:
+        """Messages missing so far (see the class docstring)."""
+        o = self._open
+        return self._committed + (max(min(o[2]), 0) if o else 0)
+
+    def add(self, stamp_ns: int) -> None:
+        """Add the next stamp (ns)."""
+        last = self.newest_ns
+        if last is None:
+            self.newest_ns = stamp_ns
+            self._stamps = [stamp_ns]
+            return
+        delta = stamp_ns - last
+        p = self.period_ns
+        if delta <= 0:
+            if -delta > self.restart_periods * (p or 1_000_000):
+                self.restarts += 1
+                self._commit()
+                self.newest_ns = stamp_ns
+            elif delta < 0:
+                self.out_of_order += 1
+                o = self._open
+                if o is not None and stamp_ns > o[0]:
+                    o[1] += 1
+                    o[2].append(round((last - o[0]) / p) - o[1])
+            return
+        self.newest_ns = stamp_ns
+        if not p:
+            self._learn(stamp_ns)
+            return
+        self._step(stamp_ns, last, delta)
+
+    def _step(self, stamp_ns, last, delta):
+        p = self.period_ns
+        o = self._open
+        if delta > self.tolerance * p:
+            self.gaps += 1
+            if o is None:
+                o = self._open = [last, 0, [], 0, []]
+            o[4].append(delta)
+            o[3] = self.settle
+            run = o[4][-8:]
+            if len(run) == 8 and max(run) - min(run) <= 0.1 * min(run):
+                # the publisher changed its rate: these were periods, not gaps
+                self.gaps -= len(o[4])
+                self.rate_changes += 1
+                self.period_ns = sorted(run)[4]
+                self._open = None
+                return
+        elif o is None:
+            return
+        o[1] += 1
+        o[2].append(round((stamp_ns - o[0]) / p) - o[1])
+        o[3] -= 1
+        if o[3] <= 0:
+            self._commit()
+
+    def _commit(self):
+        self._committed = self.missing
+        self._open = None
+
+    def _learn(self, stamp_ns):
+        st = self._stamps
+        st.append(stamp_ns)
+        if len(st) <= self.learn:
+            return
+        d = sorted(b - a for a, b in zip(st, st[1:]))
+        median = d[len(d) // 2]
+        self._stamps = []
+        if sum(abs(x - median) <= 0.25 * median for x in d) >= 0.75 * len(d):
+            self.period_ns = median
+            for a, b in zip(st, st[1:]):     # gaps among the learning stamps
+                self._step(b, a, b - a)
+        else:
+            self._stamps = [stamp_ns]
+
+
+class TopicStats:
+    """Counts of one recorded topic (see the module docstring for their meaning)."""
+
+    def __init__(self, name: str, type_name: Optional[str], stamped: bool,
+                 dedup_window: int):
+        self.name = name
+        self.type = type_name
+        self.stamped = stamped
+        self.received = 0            # messages taken from the subscription
+        self.recorded = 0            # written to the bag
+        self.duplicates = 0          # re-delivered history, skipped
+        self.malformed = 0           # undecodable, skipped
+        self.last_malformed = ''
+        self.middleware_lost = 0     # reported lost by the middleware (message_lost)
+        self.gaps = StampGaps()
+        self.subscriptions = 0
+        self._recent = deque(maxlen=int(dedup_window))
+        self._seen = set()
+
+    def seen(self, source_ns: int) -> bool:
+        """Return True if ``source_ns`` was handled before; else remember it."""
+        if not source_ns:
+            return False                # no source timestamp: cannot tell, keep it
+        if source_ns in self._seen:
+            return True
+        if len(self._recent) == self._recent.maxlen:
+            self._seen.discard(self._recent[0])
+        self._recent.append(source_ns)
+        self._seen.add(source_ns)
+        return False
+
+    @property
+    def lost(self) -> int:
+        """Messages this topic lost: middleware losses, stamp-gap periods, malformed."""
+        return self.middleware_lost + self.gaps.missing + self.malformed
+
+    def lag_ns(self, now_ns: int) -> Optional[int]:
+        """Return ``now − newest stamp recorded`` (ns), None before the first stamp."""
+        if not self.stamped or self.gaps.newest_ns is None:
+            return None
+        return now_ns - self.gaps.newest_ns
+
+
+class TopicRecorder:
+    """Record serialized messages into a bag writer and account for every one of them.
+
+    Parameters
+    ----------
+    writer : BagWriter or None
+        Destination (None: count only, e.g. ``record:=false``).
+    offered_qos : callable(topic) -> list of dict, optional
+        Publisher QoS in metadata-v9 form, asked when a topic is first written.
+    dedup_window : int
+        Source timestamps remembered per topic for de-duplication; at least the
+        publishers' history depth (a re-delivered history is at most that long).
+
+    Examples
+    --------
+    >>> rec = TopicRecorder(None)
+    >>> _ = rec.add('/x', 'std_msgs/msg/Float64')
+    >>> rec.offer('/x', 10), rec.offer('/x', 10)
+    (True, False)
+    >>> rec.stats['/x'].duplicates
+    1
+    """
+
+    def __init__(self, writer=None, offered_qos: Optional[Callable[[str], list]] = None,
+                 dedup_window: int = 5000):
+        self.writer = writer
+        self.write_error = ''
+        self.closed_count = 0
+        self._offered_qos = offered_qos or (lambda name: [])
+        self._dedup_window = dedup_window
+        self._lock = threading.Lock()
+        self.stats: Dict[str, TopicStats] = {}
+
+    def add(self, name: str, type_name: Optional[str]) -> TopicStats:
+        """Register (or re-type) a topic; return its stats."""
+        with self._lock:
+            st = self.stats.get(name)
+            stamped = has_stamp(type_name) if type_name else False
+            if st is None:
+                st = self.stats[name] = TopicStats(name, type_name, stamped,
+                                                   self._dedup_window)
+            else:
+                st.type, st.stamped = type_name, stamped
+            return st
+
+    def subscribed(self, name: str) -> None:
+        """Note a (re-)subscription of ``name``: history may be delivered again."""
+        self.stats[name].subscriptions += 1
+
+    def offer(self, name: str, source_ns: int) -> bool:
+        """Count one taken message; return False if it is re-delivered history (skip)."""
+        st = self.stats[name]
+        st.received += 1
+        if st.seen(source_ns):
+            st.duplicates += 1
+            return False
+        return True
+
+    def reject(self, name: str, reason: str) -> None:
+        """Count one undecodable message of ``name`` (not written)."""
+        st = self.stats[name]
+        st.malformed += 1
+        st.last_malformed = reason[:200]
+
+    def lost(self, name: str, count: int) -> None:
+        """Count ``count`` messages the middleware reports lost on ``name``."""
+        self.stats[name].middleware_lost += int(count)
+
+    def record(self, name: str, data: bytes, log_ns: int, source_ns: int,
+               write: bool = True) -> None:
+        """Account one accepted message (stamp gaps) and write it if ``write``.
+
+        A write failure stops recording (``write_error``), never the caller.
+        """
+        st = self.stats[name]
+        if st.stamped:
+            stamp = header_stamp_ns(data)
+            if stamp is not None:
+                st.gaps.add(stamp)
+        if not write or self.writer is None:
+            return
+        try:
+            if not self.writer.has_topic(name):
+                self.writer.add_topic(name, st.type, self._offered_qos(name) or None)
+            self.writer.write(name, data, log_ns, source_ns or log_ns)
+            st.recorded += 1
+        except BagWriteError as exc:
+            self.write_error = str(exc)
+            self.close()
+
+    # -- reporting ------------------------------------------------------------------------
+    def lost_total(self) -> int:
+        """Messages lost over all topics (see :attr:`TopicStats.lost`)."""
+        return sum(st.lost for st in list(self.stats.values()))
+
+    def summary(self, now_ns: Optional[int] = None) -> Dict[str, Dict[str, int]]:
+        """Return per-topic counts, ``{topic: {key: int}}``, for topics that received anything.
+
+        ``lag_ms`` (now − newest stamp) is included when ``now_ns`` is given.
+        """
+        with self._lock:
+            items = list(self.stats.items())
+        out = {}
+        for name, st in items:
+            if not (st.received or st.middleware_lost):
+                continue
+            row = {'received': st.received, 'recorded': st.recorded,
+                   'duplicates_skipped': st.duplicates, 'malformed_skipped': st.malformed,
+                   'middleware_lost': st.middleware_lost, 'stamp_gaps': st.gaps.gaps,
+                   'missing_in_gaps': st.gaps.missing, 'period_ns': st.gaps.period_ns}
+            lag = st.lag_ns(now_ns) if now_ns is not None else None
+            if lag is not None:
+                row['lag_ms'] = lag // 1_000_000
+            out[name] = row
+        return out
+
+    def custom_data(self) -> Dict[str, str]:
+        """Return the counts as rosbag2 ``custom_data``: ``recorder.<topic>.<key>`` → str."""
+        data = {'recorder.lost_total': str(self.lost_total())}
+        for name, row in self.summary().items():
+            for key, value in row.items():
+                data[f'recorder.{name}.{key}'] = str(value)
+        return data
+
+    def close(self) -> None:
+        """Put the counts into the bag's metadata and finish the bag (idempotent)."""
+        w, self.writer = self.writer, None
+        if w is None:
+            return
+        self.closed_count = w.message_count
+        try:
+            w.set_custom_data(self.custom_data())
+            w.close()
+        except BagWriteError as exc:
+            self.write_error = self.write_error or str(exc)

@@ -1,0 +1,167 @@
+"""Topic recorder core: de-duplication, malformed messages, stamp gaps, lag, bag metadata."""
+
+import struct
+
+import numpy as np
+import pytest
+import yaml
+
+from swg_actuator.bag.reader import BagReader
+from swg_actuator.bag.recording import (DEFAULT_RECORDED_TOPICS, has_stamp, header_stamp_ns,
+                                        LOOP_TOPIC_TYPES, StampGaps, TopicRecorder)
+from swg_actuator.bag.writer import BagWriter
+
+MS = 1_000_000
+JS = 'sensor_msgs/msg/JointState'
+
+
+def stamped(ns, little=True):
+    """Return a minimal serialized message whose first field is a stamp (ns)."""
+    sec, nsec = divmod(ns, 1_000_000_000)
+    head = bytes([0, 1 if little else 0, 0, 0])
+    return head + struct.pack('<iI' if little else '>iI', sec, nsec) + bytes(4)
+
+
+def gaps_of(stamps, **kw):
+    g = StampGaps(**kw)
+    for s in stamps:
+        g.add(int(s))
+    return g
+
+
+# -- stamps -------------------------------------------------------------------------------
+def test_header_stamp_reads_both_byte_orders_and_refuses_short_data():
+    assert header_stamp_ns(stamped(3 * 10**9 + 7)) == 3 * 10**9 + 7
+    assert header_stamp_ns(stamped(3 * 10**9 + 7, little=False)) == 3 * 10**9 + 7
+    assert header_stamp_ns(b'\x00\x01\x00\x00\x01') is None
+
+
+def test_stamped_types_are_those_opening_with_a_header_or_a_time():
+    assert has_stamp(JS) and has_stamp('geometry_msgs/msg/WrenchStamped')
+    assert has_stamp('rosgraph_msgs/msg/Clock')
+    assert not has_stamp('std_msgs/msg/Float64')
+    assert not has_stamp('no_such_msgs/msg/Thing')
+
+
+def test_every_loop_topic_is_recorded_by_default():
+    assert set(LOOP_TOPIC_TYPES) <= set(DEFAULT_RECORDED_TOPICS)
+    assert '/parameter_events' in DEFAULT_RECORDED_TOPICS
+    assert LOOP_TOPIC_TYPES['/parameter_events'] == 'rcl_interfaces/msg/ParameterEvent'
+
+
+# -- stamp gaps ---------------------------------------------------------------------------
+def test_grid_stream_counts_each_missing_period():
+    stamps = [k * MS for k in range(1000) if not (100 <= k < 103 or k == 500)]
+    g = gaps_of(stamps)
+    assert g.period_ns == MS
+    assert (g.gaps, g.missing) == (2, 4)        # 3 + 1 periods missing
+
+
+def test_gap_inside_the_learning_window_is_counted():
+    g = gaps_of([k * MS for k in range(200) if k != 5])
+    assert (g.gaps, g.missing) == (1, 1)
+
+
+def test_late_message_then_burst_on_a_jittery_clock_is_no_loss():
+    rng = np.random.default_rng(1)
+    stamps = np.arange(2000) * MS + rng.integers(0, 300_000, 2000)
+    stamps[700] += 3 * MS                    # published 3 ms late; the next ones catch up
+    stamps[701:704] = stamps[700] + np.arange(1, 4) * 10_000
+    g = gaps_of(np.sort(stamps))
+    assert g.gaps >= 1 and g.missing == 0
+
+
+def test_unsteady_stream_gets_no_gap_count():
+    rng = np.random.default_rng(2)
+    g = gaps_of(np.cumsum(rng.integers(1, 500, 300)) * MS)
+    assert g.period_ns == 0 and g.gaps == 0 and g.missing == 0
+
+
+def test_restart_and_out_of_order_stamps():
+    first = [k * MS for k in range(2000)]
+    g = gaps_of(first + [10**12 + k * MS for k in range(5)])
+    assert g.restarts == 0 and g.missing == 10**12 // MS - 2000   # a 1000 s outage is loss
+    g = gaps_of(first + [k * MS for k in range(100)])               # time base starts over
+    assert g.restarts == 1 and g.missing == 0
+    late = [k * MS for k in range(70) if k != 60] + [60 * MS] + [k * MS for k in range(70, 99)]
+    g = gaps_of(late)                                   # 60 arrives late, fills its gap
+    assert g.out_of_order == 1 and g.missing == 0
+
+
+def test_rate_change_is_not_loss():
+    stamps = [k * MS for k in range(100)] + [99 * MS + k * 5 * MS for k in range(1, 200)]
+    g = gaps_of(stamps)
+    assert g.rate_changes == 1 and g.period_ns == 5 * MS
+    assert (g.gaps, g.missing) == (0, 0)
+
+
+# -- recorder -----------------------------------------------------------------------------
+def test_redelivered_history_is_skipped_older_history_kept(tmp_path):
+    rec = TopicRecorder(BagWriter(tmp_path / 'b'))
+    rec.add('/js', JS)
+    rec.subscribed('/js')
+    for k in range(50, 100):                # live, source stamp = header stamp here
+        assert rec.offer('/js', k * MS)
+        rec.record('/js', stamped(k * MS), k * MS, k * MS)
+    rec.subscribed('/js')                   # re-subscribed: history 0..119 delivered again
+    kept = [k for k in range(0, 120) if rec.offer('/js', k * MS)]
+    assert kept == list(range(0, 50)) + list(range(100, 120))
+    st = rec.stats['/js']
+    assert (st.received, st.duplicates, st.subscriptions) == (170, 50, 2)
+
+
+def test_malformed_is_counted_not_written_and_counts_reach_the_metadata(tmp_path):
+    bag = tmp_path / 'b'
+    rec = TopicRecorder(BagWriter(bag), offered_qos=lambda name: [])
+    rec.add('/js', JS)
+    for k in range(100):
+        if k in (10, 11):
+            continue                         # lost on the way
+        rec.offer('/js', k * MS + 1)
+        rec.record('/js', stamped(k * MS), k * MS + 5, k * MS + 1)
+    rec.offer('/js', 10**9)
+    rec.reject('/js', 'failed to deserialize ROS message')
+    rec.lost('/js', 3)
+    assert rec.lost_total() == 2 + 1 + 3
+    lag = rec.summary(now_ns=150 * MS)['/js']['lag_ms']
+    assert lag == 150 - 99
+    rec.close()
+    rec.close()                              # idempotent
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    custom = info['custom_data']
+    assert custom['recorder.lost_total'] == '6'
+    assert custom['recorder./js.malformed_skipped'] == '1'
+    assert custom['recorder./js.missing_in_gaps'] == '2'
+    assert custom['recorder./js.middleware_lost'] == '3'
+    assert custom['recorder./js.recorded'] == '98'
+    assert BagReader(bag).topics['/js'].count == 98
+    assert rec.closed_count == 98
+
+
+def test_write_failure_stops_recording_without_raising(tmp_path):
+    class Broken:
+        message_count = 0
+
+        def has_topic(self, name):
+            return True
+
+        def write(self, *a):
+            from swg_actuator.bag.writer import BagWriteError
+            raise BagWriteError('writing /x: No space left on device')
+
+        def set_custom_data(self, data):
+            pass
+
+        def close(self):
+            pass
+    rec = TopicRecorder(Broken())
+    rec.add('/js', JS)
+    rec.record('/js', stamped(0), 1, 1)
+    assert rec.writer is None and 'No space left' in rec.write_error
+    rec.record('/js', stamped(MS), 2, 2)     # counted, not written, no error
+    assert rec.stats['/js'].recorded == 0
+
+
+def test_unknown_topic_is_refused_loudly():
+    with pytest.raises(KeyError):
+        TopicRecorder().offer('/nobody', 1)
