@@ -43,7 +43,7 @@ def test_sine_bag_lag_gain_and_plots(tmp_path, capsys):
     mot = 80 * 0.15 * np.sin(w * t - np.radians(15.0))
     write_loop_bag(tmp_path / 'sine', t, ref, mot, out, 1e4 * (mot / 80 - out))
     rc = main([str(tmp_path / 'sine'), '--json', str(tmp_path / 'r.json'),
-               '--plots', str(tmp_path / 'plots')])
+               '--plots', str(tmp_path / 'plots'), '--ratio', '80'])
     assert rc == 0
     rep = json.loads((tmp_path / 'r.json').read_text())
     s = rep['analysis']['sine']
@@ -58,7 +58,10 @@ def test_sine_bag_lag_gain_and_plots(tmp_path, capsys):
     assert rep['latency']['joint_states_stamp_to_log']['p50_ms'] == pytest.approx(0.15)
     for png in ('traces.png', 'phase_lag.png', 'torque_deflection.png'):
         assert (tmp_path / 'plots' / png).stat().st_size > 1000
-    assert 'phase lag setpoint→output     17.5' in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert 'phase lag setpoint→output     17.5' in text
+    assert 'gear ratio 80 (from --ratio)' in text
+    assert rep['ratio'] == {'value': 80.0, 'source': '--ratio'}
 
 
 def test_step_bag_figures(tmp_path):

@@ -12,7 +12,7 @@ from .sine import (amplitude_ratio_db, estimate_frequency, fit_sine, max_harmoni
                    phase_difference, zero_crossing_flattening)
 from .step import find_steps, step_metrics
 
-__all__ = ['classify_setpoint', 'analyze_loop', 'sine_figures']
+__all__ = ['classify_setpoint', 'analyze_loop', 'sine_figures', 'active_part']
 
 # A sampled sine never repeats a value from one sample to the next, a step/square setpoint
 # does almost always: this fraction of "unchanged" samples separates the two.
@@ -21,7 +21,7 @@ _FLAT_FRACTION = 0.9
 _SINE_R2 = 0.99
 
 
-def _active(t, sp):
+def active_part(t, sp):
     """Drop a leading constant stretch (start_delay of setpoint_node) from the setpoint."""
     rng = float(np.ptp(sp)) if sp.size else 0.0
     if rng == 0.0:
@@ -58,7 +58,7 @@ def classify_setpoint(t, setpoint, frequency=None):
     d = np.abs(np.diff(sp))
     if np.any(d > 0.05 * rng) and np.mean(d <= 1e-9 * rng) > _FLAT_FRACTION:
         return 'step', nan
-    ta, sa = _active(t, sp)
+    ta, sa = active_part(t, sp)
     f = frequency if frequency and frequency > 0 else estimate_frequency(ta, sa)
     if not np.isfinite(f) or sa.size < 8:
         return 'other', nan
@@ -68,7 +68,7 @@ def classify_setpoint(t, setpoint, frequency=None):
     return ('sine', float(f)) if r2 >= _SINE_R2 else ('other', nan)
 
 
-def sine_figures(t_sp, sp, t_js, theta_o, frequency, theta_m=None, torque=None, ratio=80.0,
+def sine_figures(t_sp, sp, t_js, theta_o, frequency, theta_m=None, torque=None, ratio=None,
                  harmonics=10):
     """Phase lag, gain, across-gear lag, THD and flattening for a sinusoidal setpoint.
 
@@ -87,18 +87,22 @@ def sine_figures(t_sp, sp, t_js, theta_o, frequency, theta_m=None, torque=None, 
         Motor shaft angle θ_m (rad) at ``t_js``; θ_m/``ratio`` gives the across-gear lag.
     torque : array_like, optional
         Transmitted gear torque T_g (Nm) at ``t_js`` for THD and flattening.
-    ratio : float
-        Gear ratio i (signed), θ_i = θ_m / i.
+    ratio : float, optional
+        Gear ratio i (signed), θ_i = θ_m / i, of the gear that was recorded; there is no
+        default gear: without it (None or 0) the across-gear lag is not computed.
     harmonics : int
         Harmonics in the output/torque fits (capped below Nyquist).
 
     Returns
     -------
     SineResponse or None
-        None if the window holds less than one period.
+        None if the window holds less than one period or fewer than 8 samples of either
+        stream (e.g. the two streams do not overlap in time).
     """
     t_sp, sp = np.asarray(t_sp, float), np.asarray(sp, float)
     t_js, theta_o = np.asarray(t_js, float), np.asarray(theta_o, float)
+    if t_sp.size < 8 or t_js.size < 8 or not (frequency > 0 and np.isfinite(frequency)):
+        return None
     t0 = max(t_sp.min(), t_js.min())
     t1 = min(t_sp.max(), t_js.max())
     n_per = np.floor((t1 - t0) * frequency + 1e-9)
@@ -117,7 +121,7 @@ def sine_figures(t_sp, sp, t_js, theta_o, frequency, theta_m=None, torque=None, 
     f_ref = fit_sine(t_sp[s_sp], sp[s_sp], frequency)
     f_out = fit_sine(t_js[s_js], theta_o[s_js], frequency, n_h)
     gear_lag = None
-    if theta_m is not None and ratio:
+    if theta_m is not None and ratio is not None and ratio != 0:
         f_in = fit_sine(t_js[s_js], np.asarray(theta_m, float)[s_js] / ratio, frequency)
         gear_lag = phase_difference(f_in, f_out)
     thd_tq = flat_tq = None
@@ -134,7 +138,7 @@ def sine_figures(t_sp, sp, t_js, theta_o, frequency, theta_m=None, torque=None, 
         periods=float(n_per), t_start=float(t0), t_end=float(t1))
 
 
-def analyze_loop(t_sp, sp, t_js, theta_o, theta_m=None, torque=None, ratio=80.0,
+def analyze_loop(t_sp, sp, t_js, theta_o, theta_m=None, torque=None, ratio=None,
                  frequency=None, harmonics=10):
     """Analyse a record: detect the setpoint waveform and compute the matching figures.
 
@@ -157,7 +161,7 @@ def analyze_loop(t_sp, sp, t_js, theta_o, theta_m=None, torque=None, ratio=80.0,
         return LoopResponse(waveform='none')
     waveform, f = classify_setpoint(t_sp, sp, frequency)
     if waveform == 'sine':
-        ta, sa = _active(t_sp, sp)
+        ta, sa = active_part(t_sp, sp)
         return LoopResponse(waveform='sine', sine=sine_figures(
             ta, sa, t_js, theta_o, f, theta_m=theta_m, torque=torque, ratio=ratio,
             harmonics=harmonics))

@@ -70,8 +70,9 @@ class OnlineAnalyzer:
         Window length in excitation periods for a sinusoidal setpoint.
     excitation_frequency : float
         Known excitation frequency (Hz); 0 = estimate it from the buffered setpoint.
-    ratio : float
-        Gear ratio i used for the across-gear lag (θ_m / i vs θ_o).
+    ratio : float, optional
+        Gear ratio i of the analysed gear, for the across-gear lag (θ_m / i vs θ_o); the
+        caller knows it (no default gear): None until known, and then no across-gear lag.
     buffer_seconds : float
         History kept for frequency estimation and non-sine waveforms (s).
     max_rate : float
@@ -82,7 +83,7 @@ class OnlineAnalyzer:
     Examples
     --------
     >>> import numpy as np
-    >>> a = OnlineAnalyzer(window_periods=4, excitation_frequency=2.0)
+    >>> a = OnlineAnalyzer(window_periods=4, excitation_frequency=2.0, ratio=80.0)
     >>> for t in np.arange(0.0, 3.0, 1e-3):
     ...     a.add_setpoint(t, np.sin(4 * np.pi * t))
     ...     a.add_state(t, 80 * np.sin(4 * np.pi * t - 0.1), np.sin(4 * np.pi * t - 0.1))
@@ -90,12 +91,12 @@ class OnlineAnalyzer:
     5.73
     """
 
-    def __init__(self, window_periods=DEFAULT_WINDOW_PERIODS, excitation_frequency=0.0, ratio=80.0,
+    def __init__(self, window_periods=DEFAULT_WINDOW_PERIODS, excitation_frequency=0.0, ratio=None,
                  buffer_seconds=30.0, max_rate=2000.0, harmonics=10):
         cap = int(buffer_seconds * max_rate) + 16
         self.window_periods = float(window_periods)
         self.excitation_frequency = float(excitation_frequency)
-        self.ratio = float(ratio)
+        self.ratio = None if ratio is None else float(ratio)
         self.buffer_seconds = float(buffer_seconds)
         self.harmonics = int(harmonics)
         self._sp = RingBuffer(cap, 2)
