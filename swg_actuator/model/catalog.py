@@ -1,0 +1,117 @@
+"""Gear presets of real strain-wave gear sizes (Harmonic Drive CSF, ratio 100), from catalog data.
+
+Each preset is a partial parameter set on top of
+:data:`~swg_actuator.model.parameters.GEAR_SCHEMA`'s defaults; where every number
+comes from (table, value, unit conversion) is in ``docs/catalog.md``.
+
+The catalog's torsional stiffness is piecewise linear in the output torque T with
+limit torques T1 < T2 (wave generator locked)::
+
+    φ(T) = T / K1                                   0 ≤ T ≤ T1
+    φ(T) = T1 / K1 + (T − T1) / K2                  T1 < T ≤ T2
+    φ(T) = T1 / K1 + (T2 − T1) / K2 + (T − T2) / K3  T > T2
+
+which is ``gear.stiffness_model: piecewise`` with ``gear.stiffness_k1``,
+``gear.stiffness_k2``, ``gear.stiffness`` (= K3), ``gear.limit_torque_t1``/``t2``.
+
+Catalog unit conversions used below: 1 arcmin = π/10800 rad; stiffness tables print
+K in units of 10⁴ N·m/rad; inertias in 10⁻⁴ kg·m².
+"""
+
+import math
+from typing import Any, Dict, Tuple
+
+from swg_actuator.model.parameters import PRESETS
+
+__all__ = ['CATALOG_PRESETS', 'PUBLISHED_TORSION', 'preset_values', 'preset_names',
+           'torsion_angle']
+
+_ARCMIN = math.pi / 10800.0
+_E4 = 1.0e4     # catalog stiffness unit: 10⁴ N·m/rad
+_EM4 = 1.0e-4   # catalog inertia unit: 10⁻⁴ kg·m²
+
+
+def _csf(t1, t2, k1, k2, k3, repeated_peak, wg_inertia, rotor_inertia, motor_friction,
+         output_inertia, mesh_damping):
+    """One CSF-xx-100 preset: catalog columns in catalog units, the rest in SI."""
+    ratio = 100.0
+    return {
+        'gear.ratio': ratio,
+        'gear.stiffness_model': 'piecewise',
+        'gear.limit_torque_t1': t1,
+        'gear.limit_torque_t2': t2,
+        'gear.stiffness_k1': k1 * _E4,
+        'gear.stiffness_k2': k2 * _E4,
+        'gear.stiffness': k3 * _E4,
+        # CSF: zero backlash in the tooth mesh (catalog); lost motion is the
+        # compliance at low torque, which K1 already models.
+        'gear.backlash': 0.0,
+        'gear.mesh_damping': mesh_damping,
+        # Wave generator (catalog input inertia) plus the rotor of a matching servo.
+        'motor.inertia': (wg_inertia + rotor_inertia) * _EM4,
+        'motor.viscous_friction': motor_friction,
+        # The drive may command the gear's repeated peak torque, not more.
+        'motor.torque_limit': repeated_peak / ratio,
+        'output.inertia': output_inertia,
+    }
+
+
+#: Catalog gear presets, keyed by a snake_case model name (entries that differ from
+#: the schema defaults).  Sources and conversions: docs/catalog.md.
+CATALOG_PRESETS: Dict[str, Dict[str, Any]] = {
+    # Wrist size: a 100 W class servo, a wrist link of 0.02 kg·m² about its axis.
+    'csf_14_100': _csf(t1=2.0, t2=6.9, k1=0.47, k2=0.61, k3=0.71, repeated_peak=28.0,
+                       wg_inertia=0.033, rotor_inertia=0.05, motor_friction=1.0e-4,
+                       output_inertia=0.02, mesh_damping=0.9),
+    # Elbow size: a 400 W class servo, forearm and wrist of 0.5 kg·m².
+    'csf_25_100': _csf(t1=14.0, t2=48.0, k1=3.1, k2=5.0, k3=5.7, repeated_peak=157.0,
+                       wg_inertia=0.413, rotor_inertia=0.4, motor_friction=5.0e-4,
+                       output_inertia=0.5, mesh_damping=10.0),
+    # Base and shoulder size: a 750 W class servo, the arm at 2 kg·m².
+    'csf_32_100': _csf(t1=29.0, t2=108.0, k1=6.7, k2=11.0, k3=12.0, repeated_peak=333.0,
+                       wg_inertia=1.69, rotor_inertia=1.8, motor_friction=1.0e-3,
+                       output_inertia=2.0, mesh_damping=29.0),
+}
+
+#: Torsion angles the catalog prints at T1 and T2 (θ1, θ2 in rad), for checking the
+#: presets against the tables they came from.
+PUBLISHED_TORSION: Dict[str, Tuple[float, float]] = {
+    'csf_14_100': (1.5 * _ARCMIN, 4.2 * _ARCMIN),
+    'csf_25_100': (1.5 * _ARCMIN, 3.9 * _ARCMIN),
+    'csf_32_100': (1.5 * _ARCMIN, 4.0 * _ARCMIN),
+}
+
+
+def _all_presets() -> Dict[str, Dict[str, Any]]:
+    return {**PRESETS, **CATALOG_PRESETS}
+
+
+def preset_names() -> Tuple[str, ...]:
+    """Return every preset name: the model presets, then the catalog ones."""
+    return tuple(_all_presets())
+
+
+def preset_values(name: str) -> Dict[str, Any]:
+    """Return a copy of preset ``name``'s entries (model presets and catalog presets).
+
+    Raises
+    ------
+    KeyError
+        For an unknown name; the message lists every known preset.
+    """
+    presets = _all_presets()
+    if name not in presets:
+        raise KeyError(f'unknown preset {name!r}; known: {", ".join(presets)}')
+    return dict(presets[name])
+
+
+def torsion_angle(values: Dict[str, Any], torque: float) -> float:
+    """Return the catalog torsion angle φ(T) in rad of a piecewise preset at torque T (N·m).
+
+    φ is odd in T; see the module docstring for the law.
+    """
+    t1, t2 = values['gear.limit_torque_t1'], values['gear.limit_torque_t2']
+    k1, k2, k3 = values['gear.stiffness_k1'], values['gear.stiffness_k2'], values['gear.stiffness']
+    a = abs(torque)
+    phi = min(a, t1) / k1 + max(0.0, min(a, t2) - t1) / k2 + max(0.0, a - t2) / k3
+    return math.copysign(phi, torque)
