@@ -154,7 +154,7 @@ def test_open_loop_torque_then_reset(probe, sim):
                                  for arr in diags for st in arr.status), 5.0,
                      'command timeout after the commands stopped')
     assert states[-1][2][1] > 1e-3
-    client = probe.node.create_client(Trigger, '/reset')
+    client = probe.node.create_client(Trigger, '/sim_node/reset')
     probe.spin_until(client.service_is_ready, 10.0, 'reset service')
     n = len(states)
     res = probe.call(client.call_async(Trigger.Request()))

@@ -7,12 +7,17 @@ can be generated from them like the others.
 """
 
 import dataclasses
+import math
+from typing import Any, Mapping
 
+from swg_actuator.control.drive import DRIVE_SCHEMA
 from swg_actuator.control.parameters import SETPOINT_SCHEMA
+from swg_actuator.model.parameters import GEAR_SCHEMA
 from swg_actuator.schema import ParamSpec, Schema
 
 __all__ = ['SIM_NODE_SCHEMA', 'CONTROLLER_NODE_SCHEMA', 'CONTROLLER_SETPOINT_SCHEMA',
-           'SETPOINT_NODE_SCHEMA', 'CLOCK_MODES', 'prefixed']
+           'SETPOINT_NODE_SCHEMA', 'CLOCK_MODES', 'prefixed', 'joint_schemas',
+           'SIM_RUNTIME_SCHEMA']
 
 #: ``wall``: integrate on the node clock (system time, or /clock with use_sim_time).
 #: ``sim``: sim_node owns the time and publishes /clock itself.
@@ -31,6 +36,40 @@ _LOOP_THREAD = (
               'SCHED_FIFO priority of the loop thread (as ros2_control\'s controller '
               'manager uses); 0 = normal scheduling; if not permitted the node warns and '
               'runs with normal scheduling', minimum=0, maximum=99, read_only=True),
+)
+
+#: sim_node's robot mode (a URDF with a ``<ros2_control>`` tag) and its topics.
+_ROBOT = (
+    ParamSpec('robot_description', '', '',
+              'Robot description: URDF (or xacro) XML text, or a path to a .urdf/.xacro '
+              'file; every joint of its <ros2_control> tag is simulated as a strain-wave '
+              'actuator with a servo drive; empty = one gear in the single-gear layout',
+              read_only=True),
+    ParamSpec('joint_states_topic', '', '',
+              'Robot mode: topic of the joints\' sensor_msgs/JointState (θ_o, ω_o, T_g by URDF '
+              'name); empty = the URDF\'s TopicBasedSystem joint_states_topic (plugin default '
+              '/robot_joint_states)', read_only=True),
+    ParamSpec('joint_commands_topic', '', '',
+              'Robot mode: topic of the joint commands (sensor_msgs/JointState by name); '
+              'empty = the URDF\'s TopicBasedSystem joint_commands_topic (plugin default '
+              '/robot_joint_commands)', read_only=True),
+    ParamSpec('motor_states_topic', 'motor_states', '',
+              'Robot mode: topic of the motor side (θ_m, ω_m, applied T_m by joint name)',
+              read_only=True),
+    ParamSpec('command_every', 1, '1',
+              'Robot mode, lockstep: wait for a command after every N-th state (a '
+              'controller_manager running at 1/N of rate)', minimum=1, maximum=1000,
+              read_only=True),
+    ParamSpec('max_position_command', 1000.0, 'rad',
+              'Robot mode: position commands with a larger magnitude are rejected and counted',
+              minimum=0.0, maximum=1.0e6, exclusive_min=True),
+    ParamSpec('max_velocity_command', 1.0e4, 'rad/s',
+              'Robot mode: velocity commands with a larger magnitude are rejected and counted',
+              minimum=0.0, maximum=1.0e7, exclusive_min=True),
+    ParamSpec('max_effort_command', 1.0e5, 'N·m',
+              'Robot mode: joint torque commands with a larger magnitude are rejected and '
+              'counted (smaller ones are saturated at the motor\'s limit)', minimum=0.0,
+              maximum=1.0e9, exclusive_min=True),
 )
 
 SIM_NODE_SCHEMA = Schema('sim_node runtime', (
@@ -65,7 +104,19 @@ SIM_NODE_SCHEMA = Schema('sim_node runtime', (
     ParamSpec('diagnostics_rate', 2.0, 'Hz',
               'Rate of /diagnostics (plus one message at every level change)',
               minimum=0.1, maximum=100.0),
-) + _LOOP_THREAD + _JOINT_NAMES)
+) + _LOOP_THREAD + _JOINT_NAMES + _ROBOT)
+
+#: SIM_NODE_SCHEMA less robot_description, which sim_node declares first (it picks the
+#: layout, and with it the physics parameters to declare).
+SIM_RUNTIME_SCHEMA = Schema('sim_node runtime', tuple(
+    s for s in SIM_NODE_SCHEMA if s.name != 'robot_description'))
+
+#: Every setpoint setpoint_node can publish lies within ±(|offset| + |amplitude|) and
+#: moves at most 2π·A·f: the controller's default bounds, so they bind only on foreign
+#: or garbage setpoints until a user narrows them to the axis' range.
+_SETPOINT_REACH = SETPOINT_SCHEMA['offset'].maximum + SETPOINT_SCHEMA['amplitude'].maximum
+_SETPOINT_SPEED = 100.0 * math.ceil(2.0 * math.pi * SETPOINT_SCHEMA['amplitude'].maximum
+                                    * SETPOINT_SCHEMA['frequency'].maximum / 100.0)
 
 CONTROLLER_NODE_SCHEMA = Schema('controller_node runtime', (
     ParamSpec('trigger', 'joint_states', '',
@@ -82,6 +133,17 @@ CONTROLLER_NODE_SCHEMA = Schema('controller_node runtime', (
               'commanding and diagnostics WARN', minimum=0.001, maximum=60.0),
     ParamSpec('diagnostics_rate', 2.0, 'Hz', 'Rate of /diagnostics',
               minimum=0.1, maximum=100.0),
+    ParamSpec('setpoint_min', -_SETPOINT_REACH, 'rad',
+              'Lowest output-position setpoint θ_ref; one below is clamped to it (velocity '
+              'feed-forward 0) and counted; default: the lowest setpoint_node can produce',
+              minimum=-1.0e6, maximum=1.0e6),
+    ParamSpec('setpoint_max', _SETPOINT_REACH, 'rad',
+              'Highest output-position setpoint θ_ref (above setpoint_min); one above is '
+              'clamped to it and counted', minimum=-1.0e6, maximum=1.0e6),
+    ParamSpec('setpoint_max_velocity', _SETPOINT_SPEED, 'rad/s',
+              'Bound of the velocity feed-forward |ω_ref|; larger values are clamped and '
+              'counted; default: the fastest sine setpoint_node can produce',
+              minimum=0.0, maximum=1.0e7, exclusive_min=True),
 ) + _LOOP_THREAD + _JOINT_NAMES)
 
 SETPOINT_NODE_SCHEMA = Schema('setpoint_node runtime', (
@@ -104,5 +166,57 @@ def prefixed(schema: Schema, prefix: str, exclude=()) -> Schema:
     return Schema(f'{schema.title} ({prefix}.*)', specs)
 
 
+def joint_schemas(joint: str, values: Mapping[str, Any]) -> Schema:
+    """Return one robot joint's gear and drive parameters, ``<joint>.gear.stiffness`` etc.
+
+    The defaults are the joint's own values (from its preset and URDF ``<param>``s),
+    so ``ros2 param get /sim_node joint_1.gear.stiffness`` shows what is simulated.
+
+    Examples
+    --------
+    >>> s = joint_schemas('elbow', {'gear.stiffness': 2.5e4})
+    >>> s['elbow.gear.stiffness'].default, s['elbow.gear.backlash'].name
+    (25000.0, 'elbow.gear.backlash')
+    """
+    specs = tuple(dataclasses.replace(s, name=f'{joint}.{s.name}',
+                                      default=values.get(s.name, s.default))
+                  for schema in (GEAR_SCHEMA, DRIVE_SCHEMA) for s in schema)
+    return Schema(f'joint {joint}', specs)
+
+
 #: controller_node's own copy of the setpoint parameters, for ``setpoint_source: internal``.
 CONTROLLER_SETPOINT_SCHEMA = prefixed(SETPOINT_SCHEMA, 'setpoint', exclude=('rate',))
+
+
+# -- analyzer_node ------------------------------------------------------------------------
+def _analyzer_schema() -> Schema:
+    from swg_actuator.analysis.online import DEFAULT_WINDOW_PERIODS
+    from swg_actuator.bag.recording import DEFAULT_RECORDED_TOPICS
+    return Schema('analyzer_node', (
+        ParamSpec('record', True, '', 'Record the topics to an MCAP bag (rosbag2 layout)',
+                  read_only=True),
+        ParamSpec('bag_path', '', '',
+                  "Bag directory; '' = ./swg_bags/rosbag2_<timestamp>", read_only=True),
+        ParamSpec('topics', DEFAULT_RECORDED_TOPICS, '',
+                  'Topics to record; relative names resolve in the node namespace; the '
+                  "loop's own topics are typed up front, others from the graph",
+                  read_only=True),
+        ParamSpec('excitation_frequency', 0.0, 'Hz',
+                  'Excitation frequency f; 0 = take frequency from setpoint_node when its '
+                  'waveform is sine, else estimate it from the setpoint',
+                  minimum=0.0, maximum=500.0),
+        ParamSpec('window_periods', DEFAULT_WINDOW_PERIODS, '1',
+                  'Online analysis window in excitation periods', minimum=1.0, maximum=100.0),
+        ParamSpec('publish_rate', 2.0, 'Hz',
+                  'Rate (steady clock) of analysis/phase_lag and /diagnostics',
+                  minimum=0.1, maximum=50.0),
+        ParamSpec('ratio', 80.0, '1',
+                  'Gear ratio i for the across-gear lag θ_m/i vs θ_o; 0 = read gear.ratio '
+                  'from sim_node (only at start-up)', symbol='i',
+                  minimum=-1000.0, maximum=1000.0),
+    ) + _JOINT_NAMES)
+
+
+#: analyzer_node's parameters (recorder and online analysis).
+ANALYZER_NODE_SCHEMA = _analyzer_schema()
+__all__ += ['ANALYZER_NODE_SCHEMA']

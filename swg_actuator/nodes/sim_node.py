@@ -1,8 +1,11 @@
-"""sim_node: the strain-wave gear actuator integrated in real time (or in lockstep).
+"""sim_node: strain-wave gear actuators integrated in real time (or in lockstep).
 
-Wiring only: the physics is :class:`~swg_actuator.model.simulator.GearSimulator`.
+Wiring only: the physics is :class:`~swg_actuator.model.simulator.GearSimulator` (one
+gear) or :class:`~swg_actuator.model.robot_simulator.RobotSimulator` (every joint of a
+``robot_description``), wired to topics by :mod:`swg_actuator.nodes.sim_plants`, which
+also documents the robot layout.
 
-Topics (relative names)::
+Topics of the single-gear layout (relative names)::
 
     pub  joint_states     sensor_msgs/JointState  [input_joint, output_joint]:
                           position [θ_m, θ_o] rad, velocity [ω_m, ω_o] rad/s,
@@ -15,7 +18,7 @@ Topics (relative names)::
     sub  joint_commands   sensor_msgs/JointState  effort of input_joint = T_m command
     sub  load_torque      geometry_msgs/WrenchStamped  torque.z = T_l
     sub  load_torque_plain  std_msgs/Float64  T_l
-    srv  reset            std_srvs/Trigger  gear back to its initial state
+    srv  ~/reset          std_srvs/Trigger  gear back to its initial state
 
 Timing.  State k carries the stamp t_k = t_0 + k/rate.  The loop runs in its own
 thread (see :mod:`swg_actuator.nodes.polling` for why not in the executor): it
@@ -26,10 +29,14 @@ simulated time never drifts.  ``clock_mode: sim`` paces the same way on the stea
 clock scaled by ``time_scale`` and publishes /clock.  With ``lockstep`` the step
 from t_k to t_k+1 is taken only once the command stamped t_k has arrived (the batch
 timing of :mod:`swg_actuator.scenario`), so results do not depend on machine load.
+In the robot layout no command carries a stamp (ros2_control stamps with its own
+clock): the step is taken after the first command received after state k, waiting
+only after every ``command_every``-th state.
 With ``use_sim_time`` in ``clock_mode: wall`` a timer on the node clock drives the
 loop instead, so an external /clock sets the pace.
 """
 
+import dataclasses
 import math
 import threading
 import time
@@ -37,40 +44,29 @@ import time
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.duration import Duration
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import WrenchStamped
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from swg_actuator.model import parameters as gear_parameters
 from swg_actuator.model.parameters import GEAR_SCHEMA
-from swg_actuator.model.simulator import GearSimulator
 from swg_actuator.nodes import diagnostics as diag
-from swg_actuator.nodes.node_parameters import SIM_NODE_SCHEMA
-from swg_actuator.nodes.polling import LoopThread, PolledSubscription, precise_sleep_until
-from swg_actuator.nodes.raw_message import JointStateView, parse_joint_state, RawMessage
+from swg_actuator.nodes.node_parameters import (joint_schemas, SIM_NODE_SCHEMA,
+                                                SIM_RUNTIME_SCHEMA)
+from swg_actuator.nodes.polling import LoopThread, precise_sleep_until
+from swg_actuator.nodes.raw_message import JointStateView, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
-from swg_actuator.schema import ParameterError
+from swg_actuator.nodes.sim_plants import COMMAND_QOS, GearPlant, RobotPlant
+from swg_actuator.robot.spec import validate_joint
+from swg_actuator.schema import ParameterError, Schema
 
 __all__ = ['SimNode', 'main']
 
-_SIDES = {-1: 'negative flank', 0: 'in backlash gap', 1: 'positive flank'}
-# Reliable, because lockstep cannot afford a lost message; 100 deep (0.1 s at
-# 1 kHz), because a reliable writer drops samples a slow reader has not yet
-# acknowledged once its history is full, and Python readers on a loaded machine
-# stall for 10–25 ms now and then (measured).
-_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-# State topics also keep 5 s for late joiners (transient local): a recorder that
-# discovers sim_node a moment after it started still gets every state from the
-# first one, so a bag's count can equal the published count.  Volatile readers
-# (the controller, `ros2 topic echo`) match as usual and get only new samples.
-_STATE_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+_QOS = COMMAND_QOS
 
 
 #: How long stop() waits for reliable readers to acknowledge the last states (s).
@@ -82,73 +78,90 @@ def _stamp(ns: int) -> Time:
 
 
 class SimNode(Node):
-    """ROS wiring around one :class:`GearSimulator` (see module docstring)."""
+    """ROS wiring around one plant: a gear or a robot (see module docstring)."""
 
     def __init__(self):
         super().__init__('sim_node')
-        self.params = SchemaParameters(self, (GEAR_SCHEMA, SIM_NODE_SCHEMA),
+        # robot_description decides the layout, so it is read before the rest is declared.
+        self.robot = None
+        description = self._declared_robot_description()
+        if description:
+            from swg_actuator.robot.description import load_robot_description
+            self.robot = load_robot_description(description)
+        physics = ((GEAR_SCHEMA,) if self.robot is None
+                   else tuple(joint_schemas(j.name, j.values) for j in self.robot.joints))
+        self.params = SchemaParameters(self, physics + (SIM_RUNTIME_SCHEMA,),
                                        check=self._check, apply=self._apply)
         v = self.params.values
-        self.sim = GearSimulator(self.params.subset(GEAR_SCHEMA))
-        # The loop thread steps the gear while parameter sets and resets arrive on
+        if self.robot is not None:
+            self.robot = self._with_overrides(self.robot, v)
+        self.plant = (GearPlant(self, self.params.subset(GEAR_SCHEMA), v) if self.robot is None
+                      else RobotPlant(self, self.robot, v))
+        self.sim = self.plant.sim
+        # The loop thread steps the plant while parameter sets and resets arrive on
         # the executor thread.
         self.lock = threading.Lock()
         self.rate = v['rate']
         self.dt = 1.0 / self.rate
         self.sim_clock = v['clock_mode'] == 'sim'
         self.lockstep = v['lockstep']
+        self.command_every = v['command_every'] if self.robot is not None else 1
         self._apply_runtime(v)
 
         # Loop book-keeping: k steps taken since t_0 (stamps), m_0 the steady time of
         # t_0 (deadlines), both set by start(); counters for diagnostics.
         self.k = 0
-        self.published_states = 0      # joint_states messages sent (diagnostics, exit log)
+        self.published_states = 0      # state messages sent (diagnostics, exit log)
         self.t0_ns = 0
         self.base = (time.monotonic_ns(), 0)
-        self.command = 0.0
         self.command_ns = None          # steady time the last accepted command was taken
-        self.timed_out = True           # no command yet: torque 0
+        self.timed_out = True           # no command yet: torque 0 (robot: hold position)
         self.load = 0.0
         self.answered = False           # lockstep: command for state k is here
         self.waiting_since = time.monotonic()
         self.counts = dict(overruns=0, slips=0, rejected_commands=0, rejected_load=0,
-                           stale_commands=0, resent_states=0, resets=0)
+                           stale_commands=0, resent_states=0, resets=0, held_steps=0)
         self.latency_ns = 0
         self._window = (time.monotonic(), 0, 0.0)   # wall, k, substeps at window start
         self._max_late_ns = 0
         self._last_level = None
 
-        self._build_messages(v['input_joint'], v['output_joint'])
-        self.js_pub = self.create_publisher(JointState, 'joint_states', _STATE_QOS)
-        self.gear_pub = self.create_publisher(WrenchStamped, 'gear_torque', _STATE_QOS)
-        self.motor_pub = self.create_publisher(WrenchStamped, 'motor_torque', _STATE_QOS)
-        self.defl_pub = self.create_publisher(Vector3Stamped, 'gear_deflection', _STATE_QOS)
+        self.commands = self.plant.commands
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', _QOS)
                           if self.sim_clock else None)
-        self.commands = PolledSubscription(self, JointState, 'joint_commands', _QOS,
-                                           decode=parse_joint_state)
+        self.clock_raw = RawMessage(ClockMsg(), stamp=lambda m: m.clock)
         self.create_subscription(WrenchStamped, 'load_torque',
                                  lambda m: self._on_load(m.wrench.torque.z), _QOS)
         self.create_subscription(Float64, 'load_torque_plain',
                                  lambda m: self._on_load(m.data), _QOS)
-        self.create_service(Trigger, 'reset', self._on_reset)
+        self.create_service(Trigger, '~/reset', self._on_reset)
         self.diag_timer = self.create_timer(1.0 / v['diagnostics_rate'], self._publish_diag,
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
         self._loop = None
         self.tick_timer = None
-        external_clock = self.get_parameter('use_sim_time').value and not self.sim_clock
-        # Load the compiled kernels now (first calls take ~0.1–1 s each), not in
-        # the first periods, which would otherwise all be overruns.
-        GearSimulator(self.sim.values).step(0.0, 0.0, self.dt)
-        self.sim.deflection()
-        self.external_clock = external_clock
+        self.external_clock = self.get_parameter('use_sim_time').value and not self.sim_clock
         self.get_logger().info(
             f'{self.rate:g} Hz, clock_mode {v["clock_mode"]}'
             + (', lockstep' if self.lockstep else '')
-            + (', driven by /clock' if external_clock else '')
-            + f', gear.ratio {self.sim.ratio:g}, backlash {v["gear.backlash"]:.4g} rad')
+            + (', driven by /clock' if self.external_clock else '')
+            + f', {self.plant.describe()}')
+
+    @staticmethod
+    def _with_overrides(robot, values):
+        """Return ``robot`` with the start-up values of its ``<joint>.*`` parameters."""
+        joints = []
+        for j in robot.joints:
+            own = {n[len(j.name) + 1:]: x for n, x in values.items()
+                   if n.startswith(j.name + '.')}
+            joints.append(dataclasses.replace(j, values=validate_joint(own, joint=j.name)))
+        return dataclasses.replace(robot, joints=tuple(joints))
+
+    def _declared_robot_description(self) -> str:
+        spec = SIM_NODE_SCHEMA['robot_description']
+        one = SchemaParameters(self, (Schema('sim_node layout', (spec,)),))
+        return one.values['robot_description']
 
     def start(self):
         """Start the loop: a thread, or a node-clock timer when /clock comes from outside."""
@@ -170,17 +183,32 @@ class SimNode(Node):
             self._loop.stop()
         # Reliable readers (a recorder) may still be catching up: give them the tail.
         # A recorder near saturation on 2 cores can be a few seconds behind.
-        acked = self.js_pub.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT_S))
+        acked = self.plant.state_pub.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT_S))
         print(f'sim_node: published {self.published_states} joint_states'
               + ('' if acked else f' (not all acknowledged by the readers within '
                                   f'{_ACK_TIMEOUT_S:g} s: the newest may be lost to them)'),
               flush=True)
 
     # -- parameters ---------------------------------------------------------------------
+    def _physics_changes(self, changes):
+        """Group accepted names by joint: {joint index or None: {gear/drive name: value}}."""
+        groups = {}
+        for name, value in changes.items():
+            if self.robot is None:
+                if name in GEAR_SCHEMA:
+                    groups.setdefault(None, {})[name] = value
+                continue
+            joint, _, rest = name.partition('.')
+            if rest and joint in self.robot.names:
+                groups.setdefault(self.robot.index(joint), {})[rest] = value
+        return groups
+
     def _check(self, changes, values):
-        gear = {n: x for n, x in changes.items() if n in GEAR_SCHEMA}
-        if gear:
-            gear_parameters.validate(gear, base={n: values[n] for n in GEAR_SCHEMA.names()})
+        for joint, group in self._physics_changes(changes).items():
+            if joint is None:
+                gear_parameters.validate(group, base={n: values[n] for n in GEAR_SCHEMA.names()})
+            elif hasattr(self, 'sim'):
+                self.sim.check_parameters(joint, group)
         merged = dict(values, **changes)
         if merged['lockstep'] and merged['clock_mode'] != 'sim':
             raise ParameterError('lockstep = True refused: needs clock_mode sim '
@@ -190,12 +218,16 @@ class SimNode(Node):
                                  'lockstep (else nothing paces the loop)')
 
     def _apply(self, changes):
-        gear = {n: x for n, x in changes.items() if n in GEAR_SCHEMA}
-        if gear:
+        groups = self._physics_changes(changes)
+        for joint, group in groups.items():
             with self.lock:
-                self.sim.set_parameters(gear)
-            self.get_logger().info('gear parameters changed: ' + ', '.join(
-                f'{n}={x}' for n, x in gear.items()))
+                if joint is None:
+                    self.sim.set_parameters(group)
+                else:
+                    self.sim.set_parameters(joint, group)
+        if groups:
+            self.get_logger().info('physics parameters changed: ' + ', '.join(
+                f'{n}={x}' for n, x in changes.items()))
         self._apply_runtime(self.params.values)
         if 'time_scale' in changes:
             self.base = (time.monotonic_ns(), self.k)   # keep simulated time continuous
@@ -205,9 +237,15 @@ class SimNode(Node):
     def _apply_runtime(self, v):
         self.time_scale = v['time_scale']
         self.command_timeout = v['command_timeout']
-        self.max_command = v['max_motor_command']
         self.max_load = v['max_load_torque']
         self.max_behind = max(1, int(v['max_catch_up'] * self.rate))
+        if hasattr(self, 'plant'):
+            if self.robot is None:
+                self.plant.max_command = v['max_motor_command']
+            else:
+                self.plant.router.bounds.update(position=v['max_position_command'],
+                                                velocity=v['max_velocity_command'],
+                                                effort=v['max_effort_command'])
 
     # -- time ---------------------------------------------------------------------------
     def _deadline_ns(self, k: int) -> int:
@@ -230,7 +268,9 @@ class SimNode(Node):
         Used at start and after a slip.  Re-reading the clock for the stamps too
         (rather than shifting t_0 by whole periods) keeps each state stamped
         when it is published; a slip would otherwise leave the stamps up to a
-        period behind, and the offsets of successive slips add up.
+        period behind, and the offsets of successive slips add up.  With
+        ``clock_mode: sim`` only the deadline moves: simulated time slows down
+        instead of jumping, and the real-time factor shows it.
         """
         self.base = (time.monotonic_ns(), k)
         if not self.sim_clock:
@@ -243,6 +283,10 @@ class SimNode(Node):
     def _realtime_once(self):
         late = precise_sleep_until(self._deadline_ns(self.k + 1))
         self._max_late_ns = max(self._max_late_ns, late)
+        self._catch_up()
+
+    def _catch_up(self):
+        """Take the commands, then integrate every period the clock says is owed."""
         self._take_commands()
         self._supervise()
         behind = self._target_step() - self.k
@@ -257,27 +301,39 @@ class SimNode(Node):
         self.counts['overruns'] += behind - 1
         self._step_and_publish(behind)
 
+    def _must_wait(self) -> bool:
+        """Return whether state k needs an answer before step k+1 (lockstep)."""
+        return self.k % self.command_every == 0
+
     def _lockstep_once(self):
-        if not self.answered:
+        if not self.answered and self._must_wait():
             waited = time.monotonic() - self.waiting_since
             if waited > self.command_timeout:
-                # A controller that joined late (or a lost sample) never saw state k:
-                # send it again rather than wait forever.
-                self.counts['resent_states'] += 1
-                self.waiting_since = time.monotonic()
-                self._publish_state()
-                self._check_level()
-                return
-            if self.commands.wait(min(self.command_timeout - waited, 0.05) + 1e-4):
-                self._take_commands()
+                if self.robot is not None:
+                    # ros2_control may skip a write (its threshold): step with the
+                    # held command rather than wait for ever.
+                    self.counts['held_steps'] += 1
+                    self.answered = True
+                else:
+                    # A controller that joined late (or a lost sample) never saw state
+                    # k: send it again rather than wait forever.
+                    self.counts['resent_states'] += 1
+                    self.waiting_since = time.monotonic()
+                    self._publish_state()
+                    self._check_level()
+                    return
             if not self.answered:
-                self._check_level()
-                return
+                if self.commands.wait(min(self.command_timeout - waited, 0.05) + 1e-4):
+                    self._take_commands()
+                if not self.answered:
+                    self._check_level()
+                    return
         if self.time_scale > 0.0:
             precise_sleep_until(self._deadline_ns(self.k + 1))
             if self._target_step() - self.k > self.max_behind:
                 self.base = (time.monotonic_ns(), self.k)   # stalled: do not race after
                 self.counts['slips'] += 1
+        self._take_commands()
         self._step_and_publish(1)
         self._check_level()
 
@@ -287,74 +343,30 @@ class SimNode(Node):
             # /clock had not started at construction: t_0 is its first reading.
             self.t0_ns = self.get_clock().now().nanoseconds
             return
-        self._take_commands()
-        self._supervise()
-        behind = self._target_step() - self.k
-        if behind <= 0:
-            return
-        if behind > self.max_behind:
-            self.counts['slips'] += 1
-            self._anchor(self.k + 1)
-            behind = 1
-        self.counts['overruns'] += behind - 1
-        self._step_and_publish(behind)
+        self._catch_up()
 
     def _step_and_publish(self, steps: int):
-        torque = 0.0 if self.timed_out else self.command
         with self.lock:
-            # A catch-up burst still publishes every state on joint_states, so
-            # consumers (analysis, bags) see uniform 1/rate sampling; the torque and
-            # deflection topics carry the newest state only.
+            # A catch-up burst still publishes every state on the state topic, so
+            # consumers (analysis, bags) see uniform 1/rate sampling; the other
+            # topics carry the newest state only.
             for i in range(steps):
-                self.sim.step(torque, self.load, self.dt)
+                self.plant.step(self.dt, self.load)
                 self.k += 1
                 if i < steps - 1:
-                    self._publish_joint_states(*divmod(self._state_ns(self.k), 1_000_000_000))
+                    self.plant.publish(*divmod(self._state_ns(self.k), 1_000_000_000),
+                                       full=False)
+                    self.published_states += 1
             self.answered = False
             self.waiting_since = time.monotonic()
             self._publish_state()
 
-    def _build_messages(self, input_joint, output_joint):
-        # Serialized once, stamp and values patched per period (RawMessage): the
-        # Python-to-C conversion of publish(msg) is most of the per-period cost.
-        def stamped(msg, frame, *setters):
-            msg.header.frame_id = frame
-            return RawMessage(msg, stamp=lambda m: m.header.stamp, setters=setters)
-
-        def seq(field):
-            return (lambda m, v: setattr(m, field, v), 2)
-        self.js_raw = RawMessage(JointState(name=[input_joint, output_joint]),
-                                 stamp=lambda m: m.header.stamp,
-                                 sequences=[seq('position'), seq('velocity'), seq('effort')])
-        torque_z = (lambda m, v: setattr(m.wrench.torque, 'z', v))
-        self.gear_raw = stamped(WrenchStamped(), output_joint, torque_z)
-        self.motor_raw = stamped(WrenchStamped(), input_joint, torque_z)
-        self.defl_raw = stamped(Vector3Stamped(), output_joint,
-                                *(lambda m, v, a=a: setattr(m.vector, a, v) for a in 'xyz'))
-        self.clock_raw = RawMessage(ClockMsg(), stamp=lambda m: m.clock)
-        self.input_joint = input_joint
-
     def _publish_state(self):
-        sim = self.sim
-        ns = self._state_ns(self.k)
-        sec, nsec = divmod(ns, 1_000_000_000)
+        sec, nsec = divmod(self._state_ns(self.k), 1_000_000_000)
         if self.clock_pub is not None:
             self.clock_pub.publish(self.clock_raw.pack(sec, nsec))
-        tm, tg, theta_m, theta_o = self._publish_joint_states(sec, nsec)
-        self.gear_pub.publish(self.gear_raw.pack(sec, nsec, tg))
-        self.motor_pub.publish(self.motor_raw.pack(sec, nsec, tm))
-        _, de, side = sim.deflection()
-        self.defl_pub.publish(self.defl_raw.pack(sec, nsec, theta_m / sim.ratio - theta_o, de,
-                                                 float(side)))
-
-    def _publish_joint_states(self, sec, nsec):
-        sim = self.sim
-        tm, tg = sim.applied_motor_torque, sim.gear_torque
-        theta_m, theta_o = sim.motor_angle, sim.output_angle
-        self.js_pub.publish(self.js_raw.pack(sec, nsec, theta_m, theta_o, sim.motor_velocity,
-                                             sim.output_velocity, tm, tg))
+        self.plant.publish(sec, nsec)
         self.published_states += 1
-        return tm, tg, theta_m, theta_o
 
     # -- inputs -------------------------------------------------------------------------
     def _take_commands(self):
@@ -362,32 +374,28 @@ class SimNode(Node):
             self._on_command(msg, info)
 
     def _on_command(self, msg: JointStateView, info):
-        if msg is None:
-            self.counts['rejected_commands'] += 1    # undecodable
-            return
-        names = msg.name
-        if names:
-            idx = names.index(self.input_joint) if self.input_joint in names else -1
-        else:
-            idx = 0   # an unnamed single-joint command is taken as the motor's
-        if idx < 0 or idx >= len(msg.effort) or not math.isfinite(msg.effort[idx]) \
-                or abs(msg.effort[idx]) > self.max_command:
-            # Never integrated: a NaN would poison the state for good.
+        value = None if msg is None else self.plant.command_value(msg)
+        if value is None:
+            # Undecodable, or nothing usable in it: never integrated.
             self.counts['rejected_commands'] += 1
             return
         stamp_ns = msg.stamp_ns
         if self.lockstep:
-            if stamp_ns != self._state_ns(self.k) or self.answered:
-                self.counts['stale_commands'] += 1   # old, or a second answer to state k
+            if self.answered:
+                self.counts['stale_commands'] += 1   # a second answer to state k
+                return
+            if self.robot is None and stamp_ns != self._state_ns(self.k):
+                self.counts['stale_commands'] += 1   # answers another state
                 return
             self.answered = True
-        self.command = float(msg.effort[idx])
+        with self.lock:
+            self.plant.accept(value)
         self.command_ns = time.monotonic_ns()
         if stamp_ns and not self.sim_clock:
             self.latency_ns = info['received_timestamp'] - stamp_ns
         if self.timed_out:
             self.timed_out = False
-            self.get_logger().info('motor commands received: control resumed')
+            self.get_logger().info('commands received: control resumed')
             self._publish_diag()
 
     def _on_load(self, value: float):
@@ -398,10 +406,10 @@ class SimNode(Node):
 
     def _on_reset(self, request, response):
         with self.lock:
-            self.sim.reset()
+            self.plant.reset()
         self.counts['resets'] += 1
         response.success = True
-        response.message = f'gear reset to its initial state at t = {self.k * self.dt:.6f} s'
+        response.message = f'reset to the initial state at t = {self.k * self.dt:.6f} s'
         self.get_logger().info(response.message)
         return response
 
@@ -411,8 +419,13 @@ class SimNode(Node):
                   and (time.monotonic_ns() - self.command_ns) * 1e-9 <= self.command_timeout)
         if not age_ok and not self.timed_out:
             self.timed_out = True
-            self.get_logger().warn(f'no motor command for {self.command_timeout:g} s: '
-                                   'motor torque 0 until commands return')
+            with self.lock:
+                self.plant.timeout()
+            self.get_logger().warn(
+                f'no command for {self.command_timeout:g} s: '
+                + ('motor torque 0' if self.robot is None else
+                   'torque and velocity commands 0, positions held')
+                + ' until commands return')
             self._publish_diag()
 
     def _check_level(self):
@@ -424,26 +437,34 @@ class SimNode(Node):
             waiting = not self.answered and (time.monotonic() - self.waiting_since
                                              > self.command_timeout)
             return diag.WARN if waiting else diag.OK
+        if self.robot is not None:
+            # A robot at rest under ros2_control gets no commands (its write() skips
+            # them below the threshold): holding is normal, not a fault.
+            return diag.WARN if self.plant.router.counts['unknown_joints'] else diag.OK
         return diag.WARN if self.timed_out else diag.OK
 
     def _command_status(self):
         age = (float('inf') if self.command_ns is None
                else (time.monotonic_ns() - self.command_ns) * 1e-9)
-        values = {'command_age_s': age, 'motor_command_Nm': self.command,
-                  'applied_motor_torque_Nm': self.sim.applied_motor_torque,
-                  'load_torque_Nm': self.load, 'command_timeout_s': self.command_timeout,
+        values = {'command_age_s': age, 'load_torque_Nm': self.load,
+                  'command_timeout_s': self.command_timeout,
                   'loop_latency_ms': self.latency_ns * 1e-6}
-        for key in ('rejected_commands', 'rejected_load', 'stale_commands', 'resent_states'):
+        values.update(self.plant.command_counts())
+        for key in ('rejected_commands', 'rejected_load', 'stale_commands', 'resent_states',
+                    'held_steps'):
             values[key] = self.counts[key]
         level = self._command_level()
         if self.lockstep:
             msg = (f'lockstep: waiting for the command of t = {self.k * self.dt:.6f} s'
                    if level != diag.OK else 'lockstep: commands arriving')
         elif self.timed_out:
-            msg = ('no motor command yet: torque 0' if self.command_ns is None
-                   else f'command timeout ({age:.3f} s old): motor torque 0')
+            msg = ('no command yet' if self.command_ns is None
+                   else f'command timeout ({age:.3f} s old)')
+            msg += ': motor torque 0' if self.robot is None else ': holding'
         else:
             msg = 'commands arriving'
+        if self.robot is not None and self.plant.router.unknown_names:
+            msg += '; unknown joints: ' + ', '.join(self.plant.router.unknown_names)
         return diag.status('sim_node: command', level, msg, values)
 
     def _publish_diag(self):
@@ -451,7 +472,7 @@ class SimNode(Node):
         now = time.monotonic()
         k = self.k
         steps = k - k0
-        substeps = self.sim.stats[0]
+        substeps, events, unlocated = self.plant.stats()
         span = max(now - wall, 1e-9)
         self._window = (now, k, substeps)
         loop = {'rate_nominal_hz': self.rate, 'rate_achieved_hz': steps / span,
@@ -459,22 +480,18 @@ class SimNode(Node):
                 'overruns': self.counts['overruns'], 'slips': self.counts['slips'],
                 'max_lateness_ms': self._max_late_ns * 1e-6,
                 'substeps_per_step': (substeps - sub0) / steps if steps else 0.0,
-                'contact_events': int(self.sim.stats[1]),
-                'unlocated_events': int(self.sim.stats[2]), 'resets': self.counts['resets'],
+                'contact_events': int(events), 'unlocated_events': int(unlocated),
+                'resets': self.counts['resets'],
                 'published_joint_states': self.published_states}
         self._max_late_ns = 0
         loop_level = diag.WARN if self.counts['slips'] else diag.OK
         loop_msg = (f'{loop["rate_achieved_hz"]:.1f} Hz, RTF {loop["real_time_factor"]:.3f}'
                     + (f', {self.counts["slips"]} slips' if self.counts['slips'] else ''))
-        _, de, side = self.sim.deflection()
-        gear = {'contact': _SIDES[int(side)], 'contact_side': int(side),
-                'elastic_deflection_rad': de, 'gear_torque_Nm': self.sim.gear_torque,
-                'temperature_C': self.params.values['temperature'],
-                'lubricant': self.params.values['lubricant']}
+        gear_msg, gear = self.plant.gear_status(self.params.values)
         command = self._command_status()
         self._last_level = command.level
         statuses = [diag.status('sim_node: loop', loop_level, loop_msg, loop), command,
-                    diag.status('sim_node: gear', diag.OK, _SIDES[int(side)], gear)]
+                    diag.status('sim_node: gear', diag.OK, gear_msg, gear)]
         self.diag_pub.publish(diag.diagnostic_array(_stamp(self._state_ns(k)), statuses))
 
 

@@ -1,0 +1,255 @@
+"""What sim_node simulates and how it is wired to topics: one gear, or a robot of joints.
+
+sim_node's loop (pacing, catch-up, lockstep, /clock) is the same for both; a plant
+owns the simulator, its command subscription, its state publishers and its part of
+/diagnostics.
+
+:class:`GearPlant` is the single-gear layout (no ``robot_description``)::
+
+    pub  joint_states     [input_joint, output_joint]: [θ_m, θ_o], [ω_m, ω_o], [T_m, T_g]
+    pub  gear_torque      geometry_msgs/WrenchStamped torque.z = T_g
+    pub  motor_torque     geometry_msgs/WrenchStamped torque.z = T_m applied
+    pub  gear_deflection  geometry_msgs/Vector3Stamped x = θ_m/i − θ_o, y = Δe, z = side
+    sub  joint_commands   effort of input_joint = motor torque T_m (N·m)
+
+:class:`RobotPlant` is the robot layout (a URDF ``<ros2_control>`` tag)::
+
+    pub  <joint_states_topic>  JointState by URDF name: θ_o, ω_o, T_g (the robot joints)
+    pub  motor_states          JointState by URDF name: θ_m, ω_m, T_m applied
+    sub  <joint_commands_topic> JointState by name: position / velocity / effort at the
+                               joint, through each joint's servo drive
+
+The robot topics are volatile (as joint_state_broadcaster's), so ``ros2 topic echo
+--once`` prints the current state; the single-gear state topics keep 5 s of history
+for a recorder that joins late (transient local).
+"""
+
+import math
+
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from swg_actuator.model.robot_simulator import RobotSimulator
+from swg_actuator.model.joints import (O_EFFORT, O_MOTOR_POSITION, O_MOTOR_TORQUE,
+                                       O_MOTOR_VELOCITY, O_POSITION, O_VELOCITY)
+from swg_actuator.model.simulator import GearSimulator
+from swg_actuator.nodes.polling import PolledSubscription
+from swg_actuator.nodes.raw_message import parse_joint_state, RawMessage
+from swg_actuator.robot.commands import CommandRouter
+
+__all__ = ['GearPlant', 'RobotPlant', 'COMMAND_QOS', 'ROBOT_STATE_QOS', 'SIDES']
+
+SIDES = {-1: 'negative flank', 0: 'in backlash gap', 1: 'positive flank'}
+#: Commands: reliable, 100 deep (0.1 s at 1 kHz): Python readers on a loaded machine
+#: stall for 10–25 ms now and then (measured), and lockstep cannot afford a loss.
+COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+#: Single-gear state topics keep 5 s for late joiners (transient local): a recorder
+#: that discovers sim_node a moment after it started still gets every state.
+GEAR_STATE_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Robot state topics: joint_state_broadcaster's profile (reliable, volatile, 10).
+ROBOT_STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def _joint_state_raw(names):
+    n = len(names)
+    return RawMessage(JointState(name=list(names)), stamp=lambda m: m.header.stamp,
+                      sequences=[(lambda m, v, f=f: setattr(m, f, v), n)
+                                 for f in ('position', 'velocity', 'effort')])
+
+
+class GearPlant:
+    """One gear driven by motor-torque commands: the single-gear layout (module docstring)."""
+
+    def __init__(self, node, values, runtime):
+        self.sim = GearSimulator(values)
+        self.input_joint = runtime['input_joint']
+        output_joint = runtime['output_joint']
+        self.max_command = runtime['max_motor_command']
+        self.command = 0.0
+        self.state_pub = node.create_publisher(JointState, 'joint_states', GEAR_STATE_QOS)
+        self.gear_pub = node.create_publisher(WrenchStamped, 'gear_torque', GEAR_STATE_QOS)
+        self.motor_pub = node.create_publisher(WrenchStamped, 'motor_torque', GEAR_STATE_QOS)
+        self.defl_pub = node.create_publisher(Vector3Stamped, 'gear_deflection',
+                                              GEAR_STATE_QOS)
+        self.commands = PolledSubscription(node, JointState, 'joint_commands', COMMAND_QOS,
+                                           decode=parse_joint_state)
+
+        # Serialized once, stamp and values patched per period (RawMessage).
+        def stamped(msg, frame, *setters):
+            msg.header.frame_id = frame
+            return RawMessage(msg, stamp=lambda m: m.header.stamp, setters=setters)
+        self.js_raw = _joint_state_raw((self.input_joint, output_joint))
+        torque_z = (lambda m, v: setattr(m.wrench.torque, 'z', v))
+        self.gear_raw = stamped(WrenchStamped(), output_joint, torque_z)
+        self.motor_raw = stamped(WrenchStamped(), self.input_joint, torque_z)
+        self.defl_raw = stamped(Vector3Stamped(), output_joint,
+                                *(lambda m, v, a=a: setattr(m.vector, a, v) for a in 'xyz'))
+        # Load the compiled kernels now (first calls take ~0.1–1 s), not in the first
+        # periods, which would otherwise all be overruns.
+        GearSimulator(self.sim.values).step(0.0, 0.0, 1e-3)
+        self.sim.deflection()
+
+    def describe(self) -> str:
+        """Return the start-up log line's description of the plant."""
+        v = self.sim.values
+        return f'gear.ratio {self.sim.ratio:g}, backlash {v["gear.backlash"]:.4g} rad'
+
+    def command_value(self, msg):
+        """Return the motor torque of ``msg`` (a JointStateView), or None if unusable."""
+        names = msg.name
+        if names:
+            idx = names.index(self.input_joint) if self.input_joint in names else -1
+        else:
+            idx = 0   # an unnamed single-joint command is taken as the motor's
+        if idx < 0 or idx >= len(msg.effort) or not math.isfinite(msg.effort[idx]) \
+                or abs(msg.effort[idx]) > self.max_command:
+            return None   # never integrated: a NaN would poison the state for good
+        return float(msg.effort[idx])
+
+    def accept(self, value) -> None:
+        """Hold ``value`` (from :meth:`command_value`) as the motor torque command."""
+        self.command = value
+
+    def timeout(self) -> None:
+        """No command for too long: motor torque 0 until commands return."""
+        self.command = 0.0
+
+    def step(self, dt, load) -> None:
+        """Advance one period with the held command."""
+        self.sim.step(self.command, load, dt)
+
+    def publish(self, sec, nsec, full=True) -> None:
+        """Publish the state (``full``: the torque and deflection topics too)."""
+        sim = self.sim
+        theta_m, theta_o = sim.motor_angle, sim.output_angle
+        tm, tg = sim.applied_motor_torque, sim.gear_torque
+        self.state_pub.publish(self.js_raw.pack(sec, nsec, theta_m, theta_o,
+                                                sim.motor_velocity, sim.output_velocity,
+                                                tm, tg))
+        if not full:
+            return
+        self.gear_pub.publish(self.gear_raw.pack(sec, nsec, tg))
+        self.motor_pub.publish(self.motor_raw.pack(sec, nsec, tm))
+        _, de, side = sim.deflection()
+        self.defl_pub.publish(self.defl_raw.pack(sec, nsec, theta_m / sim.ratio - theta_o,
+                                                 de, float(side)))
+
+    def stats(self):
+        """Return (substeps, located events, unlocated events) so far."""
+        return tuple(self.sim.stats[:3])
+
+    def gear_status(self, values):
+        """Return (message, values) of the ``sim_node: gear`` diagnostic."""
+        _, de, side = self.sim.deflection()
+        return SIDES[int(side)], {
+            'contact': SIDES[int(side)], 'contact_side': int(side),
+            'elastic_deflection_rad': de, 'gear_torque_Nm': self.sim.gear_torque,
+            'temperature_C': values['temperature'], 'lubricant': values['lubricant']}
+
+    def command_counts(self):
+        """Return the plant's command diagnostics values."""
+        return {'motor_command_Nm': self.command,
+                'applied_motor_torque_Nm': self.sim.applied_motor_torque}
+
+    def reset(self) -> None:
+        """Return the gear to its initial state."""
+        self.sim.reset()
+
+
+class RobotPlant:
+    """Every joint of a robot description, each with its drive: the robot layout.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Owner of the topics.
+    spec : RobotSpec
+        The robot (from :func:`~swg_actuator.robot.description.load_robot_description`).
+    runtime : mapping
+        sim_node's runtime values (topics, command bounds).
+    """
+
+    def __init__(self, node, spec, runtime):
+        self.spec = spec
+        self.sim = RobotSimulator(spec)
+        hw = spec.hardware
+        states_topic = runtime['joint_states_topic'] or hw.get('joint_states_topic',
+                                                               '/robot_joint_states')
+        commands_topic = runtime['joint_commands_topic'] or hw.get('joint_commands_topic',
+                                                                   '/robot_joint_commands')
+        self.topics = (states_topic, commands_topic)
+        self.router = CommandRouter(spec, {'position': runtime['max_position_command'],
+                                           'velocity': runtime['max_velocity_command'],
+                                           'effort': runtime['max_effort_command']})
+        self.state_pub = node.create_publisher(JointState, states_topic, ROBOT_STATE_QOS)
+        self.motor_pub = node.create_publisher(JointState, runtime['motor_states_topic'],
+                                               ROBOT_STATE_QOS)
+        self.commands = PolledSubscription(node, JointState, commands_topic, COMMAND_QOS,
+                                           decode=parse_joint_state)
+        self.js_raw = _joint_state_raw(spec.names)
+        self.motor_raw = _joint_state_raw(spec.names)
+        # Compile/load the kernels before the loop starts (see GearPlant).
+        RobotSimulator(spec).step(1e-3)
+        self.sim.outputs()
+
+    def describe(self) -> str:
+        """Return the start-up log line's description of the plant."""
+        return (f'robot {self.spec.name} from {self.spec.source}: {len(self.spec.joints)} '
+                f'joints, states on {self.topics[0]}, commands on {self.topics[1]}')
+
+    def command_value(self, msg):
+        """Return the usable (joint, interface, value) triples of ``msg``, or None if none."""
+        triples = self.router.route(msg)
+        return triples or None
+
+    def accept(self, triples) -> None:
+        """Hold the commanded values."""
+        for j, interface, value in triples:
+            self.sim.set_command(j, interface, value)
+
+    def timeout(self) -> None:
+        """No command for too long: torque and velocity commands 0, positions held."""
+        self.sim.U[:, 1:] = 0.0
+
+    def step(self, dt, load) -> None:
+        """Advance every joint one period.
+
+        ``load`` (the single-gear load topic) is not applied: per-joint loads come with
+        the rigid-body coupling of the output sides.
+        """
+        self.sim.step(dt)
+
+    def publish(self, sec, nsec, full=True) -> None:
+        """Publish the joints' and the motors' states."""
+        out = self.sim.outputs()
+        self.state_pub.publish(self.js_raw.pack(
+            sec, nsec, *out[:, O_POSITION], *out[:, O_VELOCITY], *out[:, O_EFFORT]))
+        self.motor_pub.publish(self.motor_raw.pack(
+            sec, nsec, *out[:, O_MOTOR_POSITION], *out[:, O_MOTOR_VELOCITY],
+            *out[:, O_MOTOR_TORQUE]))
+
+    def stats(self):
+        """Return (substeps, located events, unlocated events) so far, all joints."""
+        return tuple(self.sim.stats.sum(axis=0)[:3])
+
+    def gear_status(self, values):
+        """Return (message, values) of the ``sim_node: gear`` diagnostic, per joint."""
+        out = self.sim.outputs()
+        per = {}
+        for j, name in enumerate(self.spec.names):
+            per[f'{name}.gear_torque_Nm'] = float(out[j, O_EFFORT])
+            per[f'{name}.position_rad'] = float(out[j, O_POSITION])
+        return f'{len(self.spec.joints)} joints', per
+
+    def command_counts(self):
+        """Return the router's counts and the unknown joint names seen."""
+        values = dict(self.router.counts)
+        if self.router.unknown_names:
+            values['unknown_joint_names'] = ', '.join(self.router.unknown_names)
+        return values
+
+    def reset(self) -> None:
+        """Return every joint to its initial state, drives holding position."""
+        self.sim.reset()

@@ -1,0 +1,84 @@
+"""Joint commands by name: what a ros2_control hardware interface sends, routed to the joints.
+
+A command message (sensor_msgs/JointState as topic_based_ros2_control's
+TopicBasedSystem writes it) carries ``name`` and up to three arrays, position,
+velocity and effort, each empty or as long as ``name``.  :class:`CommandRouter`
+matches names in any order and for any subset of the joints, takes for each joint
+only the interfaces the robot description declares for it, and counts the rest:
+
+* a name that is no joint of the robot: ``unknown_joints`` (its values are never
+  used; the names are kept for diagnostics);
+* a value that is not finite or beyond the joint's bound: ``rejected_values``;
+* a non-empty array whose length differs from ``name`` (the message cannot be
+  matched): ``malformed_messages``, nothing of it used;
+* a value on an interface the joint does not declare: ``ignored_values`` (the
+  plugin sends every joint's full command vectors; only non-zero ones are
+  counted, as zero is what it sends for an unused interface).
+
+No ROS import: the router reads any object with ``name``, ``position``,
+``velocity`` and ``effort`` sequences (e.g.
+:class:`~swg_actuator.nodes.raw_message.JointStateView`).
+"""
+
+import math
+from typing import Dict, List, Mapping, Sequence, Tuple
+
+from swg_actuator.robot.spec import RobotSpec
+
+__all__ = ['CommandRouter', 'COMMAND_FIELDS']
+
+#: Command interfaces and the JointState field that carries each.
+COMMAND_FIELDS = ('position', 'velocity', 'effort')
+_MAX_UNKNOWN_NAMES = 8
+
+
+class CommandRouter:
+    """Match command messages to joints by name; count what cannot be used.
+
+    Parameters
+    ----------
+    spec : RobotSpec
+        The robot: joint names and declared command interfaces.
+    bounds : mapping of str to float
+        Largest accepted magnitude per interface (rad, rad/s, N·m); larger values are
+        absurd for any joint and are rejected, not saturated.
+    """
+
+    def __init__(self, spec: RobotSpec, bounds: Mapping[str, float]):
+        self._index: Dict[str, int] = {n: j for j, n in enumerate(spec.names)}
+        self._declared = [frozenset(j.command_interfaces) for j in spec.joints]
+        self.bounds = dict(bounds)
+        self.counts = dict(messages=0, malformed_messages=0, unknown_joints=0,
+                           rejected_values=0, ignored_values=0)
+        self.unknown_names: List[str] = []
+
+    def route(self, msg) -> List[Tuple[int, str, float]]:
+        """Return the usable ``(joint index, interface, value)`` triples of ``msg``."""
+        self.counts['messages'] += 1
+        names: Sequence[str] = msg.name
+        arrays = [(f, getattr(msg, f)) for f in COMMAND_FIELDS]
+        if not names or any(len(a) not in (0, len(names)) for _, a in arrays):
+            self.counts['malformed_messages'] += 1
+            return []
+        out = []
+        for k, name in enumerate(names):
+            j = self._index.get(name)
+            if j is None:
+                self.counts['unknown_joints'] += 1
+                if name not in self.unknown_names and len(self.unknown_names) < _MAX_UNKNOWN_NAMES:
+                    self.unknown_names.append(name)
+                continue
+            declared = self._declared[j]
+            for field, values in arrays:
+                if not values:
+                    continue
+                v = values[k]
+                if field not in declared:
+                    if v != 0.0:
+                        self.counts['ignored_values'] += 1
+                    continue
+                if not math.isfinite(v) or abs(v) > self.bounds[field]:
+                    self.counts['rejected_values'] += 1
+                    continue
+                out.append((j, field, float(v)))
+        return out
