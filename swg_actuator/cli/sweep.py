@@ -16,8 +16,10 @@ Markdown table and PNG plots.  Bad input: one line on stderr, exit status 2.
 """
 
 import argparse
+import math
 import os
 import sys
+import tempfile
 import time
 from typing import List, Optional
 
@@ -26,7 +28,8 @@ import numpy as np
 from swg_actuator.model.parameters import PRESETS
 from swg_actuator.schema import ParameterError
 from swg_actuator.study.figures import KINDS, TestCondition
-from swg_actuator.study.variants import expand, parse_assignment, parse_vary, VariantError
+from swg_actuator.study.variants import (count_variants, expand, MAX_VARIANTS,
+                                         parse_assignment, parse_vary, VariantError)
 
 __all__ = ['main', 'build_parser', 'parse_frequencies']
 
@@ -90,7 +93,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--out', default=None, metavar='DIR', help='write CSV, Markdown and PNGs')
     p.add_argument('--no-plots', action='store_true', help='with --out: no PNGs')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
+    p.add_argument('--allow-large', action='store_true',
+                   help=f'run more than {MAX_VARIANTS} variants')
     return p
+
+
+def _refuse(option: str, value: float, why: str, allowed: str) -> _UsageError:
+    return _UsageError(f'{option} = {value:g} refused: {why}, allowed {allowed}')
+
+
+def _positive(args, option: str, lo: float, hi: float, unit: str) -> None:
+    value = getattr(args, option.lstrip('-').replace('-', '_'))
+    if value is None:
+        return
+    if not math.isfinite(value):
+        raise _refuse(option, value, 'must be finite', f'[{lo:g}, {hi:g}] {unit}')
+    if not lo <= value <= hi:
+        raise _refuse(option, value, 'is out of range', f'[{lo:g}, {hi:g}] {unit}')
+
+
+def check_options(args) -> None:
+    """Refuse numeric options that cannot make a run, in one line, before any simulation.
+
+    ``--dt 0`` used to divide by zero, ``--load nan`` to give NaN states and then a fit
+    error, a duration shorter than the sine's start delay and settling time an empty
+    analysis window.
+    """
+    _positive(args, '--dt', 1e-5, 0.1, 's')
+    _positive(args, '--frequency', 1e-3, 1e3, 'Hz')
+    _positive(args, '--chirp-end', 1e-3, 1e3, 'Hz')
+    _positive(args, '--chirp-duration', 1e-3, 1e4, 's')
+    _positive(args, '--duration', 1e-3, 1e5, 's')
+    for option, value, unit in (('--load', args.load, 'N·m'),
+                                ('--amplitude', args.amplitude, 'rad or N·m')):
+        if value is not None and not (math.isfinite(value) and abs(value) <= 1e6):
+            raise _refuse(option, value, 'must be finite', f'[-1e6, 1e6] {unit}')
+    if args.chirp_end is not None and args.chirp_end <= args.frequency and args.test == 'chirp':
+        raise _UsageError(f'--chirp-end = {args.chirp_end:g} refused: must be above the '
+                          f'start frequency --frequency {args.frequency:g} Hz')
+    if args.test in ('sine', 'chirp') and max(args.frequency, args.chirp_end) >= 0.5 / args.dt:
+        f = max(args.frequency, args.chirp_end) if args.test == 'chirp' else args.frequency
+        if f >= 0.5 / args.dt:
+            raise _UsageError(f'frequency {f:g} Hz refused: not below the Nyquist frequency '
+                              f'of the control rate, 1/(2 dt) = {0.5 / args.dt:g} Hz')
+
+
+def check_out_dir(out: str) -> None:
+    """Create ``--out`` and write a probe file in it now, not after the simulations."""
+    try:
+        os.makedirs(out, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise _UsageError(f'--out = {out} refused: cannot write into it '
+                          f'({exc.strerror or exc})') from None
 
 
 def parse_frequencies(text: str) -> np.ndarray:
@@ -168,9 +224,20 @@ def _run_sweep(args, out: Optional[str]) -> int:
                               '--frequency/--amplitude, or --vary damping=...)')
         base[name] = value
     test = _test_from(args)
+    if test.kind == 'sine':
+        need = test.start_delay + test.settle + 1.0 / test.frequency
+        if test.total_duration < need:
+            raise _UsageError(f'--duration = {test.total_duration:g} refused: the sine '
+                              f'needs start delay {test.start_delay:g} s + settling '
+                              f'{test.settle:g} s + one period {1 / test.frequency:g} s, '
+                              f'allowed >= {need:g} s')
     varies = [parse_vary(v) for v in args.vary]
+    n = count_variants(varies)
     base_test = {'frequency': test.frequency, 'amplitude': test.amplitude}
-    variants = expand(varies, base, test.controller, base_test)
+    variants = expand(varies, base, test.controller, base_test,
+                      max_variants=None if args.allow_large else MAX_VARIANTS)
+    if n > MAX_VARIANTS:
+        print(f'sweep: {n} variants (--allow-large)', file=sys.stderr)
     freqs = parse_frequencies(args.bode_frequencies) if args.bode else None
     if args.workers is not None and args.workers < 1:
         raise _UsageError(f'--workers {args.workers}: must be >= 1')
@@ -247,7 +314,10 @@ def main(argv: Optional[List[str]] = None) -> int:
     single_thread_blas()  # see its docstring: BLAS threads only slow the per-run fits
     try:
         args = build_parser().parse_args(argv)
+        check_options(args)
         out = args.out
+        if out:
+            check_out_dir(out)
         if args.command == 'article' or args.article:
             if args.vary:
                 raise _UsageError('--article takes no --vary (its variations are fixed)')

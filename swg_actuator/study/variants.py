@@ -39,13 +39,19 @@ from swg_actuator.model.parameters import GEAR_SCHEMA, validate
 from swg_actuator.schema import ParameterError
 
 __all__ = ['VariantError', 'Vary', 'Variant', 'parse_vary', 'parse_assignment',
-           'expand', 'DAMPING_PARAMETERS', 'TEST_PARAMETERS']
+           'expand', 'count_variants', 'DAMPING_PARAMETERS', 'TEST_PARAMETERS',
+           'MAX_VARIANTS']
 
 #: The viscous coefficients the pseudo-parameter ``damping`` scales together.
 DAMPING_PARAMETERS = ('gear.mesh_damping', 'motor.viscous_friction',
                       'output.viscous_friction')
 #: Excitation parameters that may be varied (``test.<name>``).
 TEST_PARAMETERS = ('test.frequency', 'test.amplitude')
+
+
+#: Largest product :func:`expand` builds unless told otherwise: each variant is a full
+#: parameter set and a simulation (1e10 variants took 2.7 GiB in 20 s before the first run).
+MAX_VARIANTS = 100_000
 
 
 class VariantError(ValueError):
@@ -233,9 +239,21 @@ def _split(values: Mapping[str, Any]) -> Tuple[Dict, Dict, Dict]:
     return gear, ctrl, test
 
 
+def count_variants(varies: Sequence[Vary]) -> int:
+    """Count the variants the product of ``varies`` gives, without building them.
+
+    Examples
+    --------
+    >>> count_variants([parse_vary('gear.backlash=0:0.005:6'), parse_vary('damping=1,5')])
+    12
+    """
+    return math.prod(len(v.items) for v in varies)
+
+
 def expand(varies: Sequence[Vary], base: Mapping[str, Any] = None,
            base_controller: Mapping[str, Any] = None,
-           base_test: Mapping[str, Any] = None) -> List[Variant]:
+           base_test: Mapping[str, Any] = None,
+           max_variants: int = MAX_VARIANTS) -> List[Variant]:
     """Cartesian product of the variations on top of a base set, validated.
 
     Parameters
@@ -248,6 +266,9 @@ def expand(varies: Sequence[Vary], base: Mapping[str, Any] = None,
         Controller and excitation values the variations start from (``x``
         multiples of ``controller.*``/``test.*`` refer to these, then to the
         schema default).
+    max_variants : int or None
+        Refuse a product larger than this (counted before anything is built); None for
+        no bound.
 
     Returns
     -------
@@ -257,8 +278,15 @@ def expand(varies: Sequence[Vary], base: Mapping[str, Any] = None,
     Raises
     ------
     VariantError
-        If a name is varied twice or a resulting set is refused by the schema.
+        If a name is varied twice, the product exceeds ``max_variants`` or a resulting
+        set is refused by the schema.
     """
+    n = count_variants(varies)
+    if max_variants is not None and n > max_variants:
+        sizes = ' x '.join(str(len(v.items)) for v in varies)
+        raise VariantError(f'variants = {n} ({sizes}) refused: more than {max_variants} '
+                           'variants (each one a simulation); narrow the ranges, or give '
+                           '--allow-large')
     names = [v.name for v in varies]
     if len(set(names)) != len(names):
         raise VariantError('a parameter is varied twice: ' + ', '.join(names))
