@@ -123,10 +123,13 @@ def load_robot_description(text_or_path: str,
             f'{source}: no <ros2_control type="system"> tag (types found: {kinds}): '
             'the simulator stands in for a system hardware component')
     ratios = _urdf_transmissions(urdf, source)
+    # A ros2_control style transmission outside <ros2_control> (ros2_control reads
+    # only those inside): taken as the joint's all the same, not silently dropped.
+    loose = [t for t in root.findall('transmission') if t.find('plugin') is not None]
     joints: List[JointSpec] = []
     hardware: Dict[str, str] = {}
     for tag in systems:
-        reader = _Ros2ControlTag(tag, source, urdf, ratios)
+        reader = _Ros2ControlTag(tag, source, urdf, ratios, loose)
         if not hardware:
             hardware = reader.hardware
         joints += reader.joints()
@@ -246,7 +249,7 @@ def _urdf_transmissions(urdf, source: str) -> Dict[str, Tuple[float, str]]:
 class _Ros2ControlTag:
     """Reader of one ``<ros2_control>`` element (names as in component_parser.cpp)."""
 
-    def __init__(self, tag, source: str, urdf, urdf_ratios):
+    def __init__(self, tag, source: str, urdf, urdf_ratios, loose_transmissions=()):
         self.tag = tag
         self.source = source
         self.urdf = urdf
@@ -259,7 +262,8 @@ class _Ros2ControlTag:
             self.hardware['plugin'] = (plugin.text or '').strip() if plugin is not None else ''
             for p in hw.findall('param'):
                 self.hardware[p.get('name', '')] = (p.text or '').strip()
-        self.ratios = self._transmissions()
+        self.ratios = self._transmissions(list(loose_transmissions)
+                                          + tag.findall('transmission'))
 
     def _fail(self, what: str, joint: str = ''):
         at = f' joint {joint}' if joint else ''
@@ -352,10 +356,10 @@ class _Ros2ControlTag:
         return text
 
     # -- transmissions ------------------------------------------------------------------
-    def _transmissions(self) -> Dict[str, Tuple[float, str]]:
-        """Joint name → (reduction n, where) of the tag's ros2_control transmissions."""
+    def _transmissions(self, elements) -> Dict[str, Tuple[float, str]]:
+        """Joint name → (reduction n, where) of ros2_control style transmissions."""
         out: Dict[str, Tuple[float, str]] = {}
-        for t in self.tag.findall('transmission'):
+        for t in elements:
             where = f'<transmission name="{t.get("name", "")}">'
             plugin = t.find('plugin')
             ttype = (plugin.text or '').strip() if plugin is not None else ''
