@@ -86,8 +86,13 @@ class SimNode(Node):
         self.robot = None
         description = self._declared_robot_description()
         if description:
-            from swg_actuator.robot.description import load_robot_description
-            self.robot = load_robot_description(description)
+            from swg_actuator.robot.description import (load_robot_description,
+                                                        RobotDescriptionError)
+            try:
+                self.robot = load_robot_description(description)
+            except RobotDescriptionError as exc:
+                # Refused like a bad parameter: one line, exit code 2 (run_node).
+                raise ParameterError(f'robot_description refused: {exc}') from None
         physics = ((GEAR_SCHEMA,) if self.robot is None
                    else tuple(joint_schemas(j.name, j.values) for j in self.robot.joints))
         self.params = SchemaParameters(self, physics + (SIM_RUNTIME_SCHEMA,),
