@@ -296,3 +296,49 @@ def test_joint_repeated_across_tags():
 
 def test_root_is_not_robot():
     assert refused('<sdf version="1.9"/>').startswith('robot_description: root element <sdf>')
+
+
+# -- what a Jazzy install gets: launch file, controllers, install rules ---------------
+
+def test_arm_launch_file_starts_the_ros2_control_stack_and_sim_node():
+    """launch/launch_ros are not installable here; check what a Jazzy install will run."""
+    import ast
+    text = (ROOT / 'launch' / 'swg_arm.launch.py').read_text()
+    tree = ast.parse(text)
+    assert any(isinstance(n, ast.FunctionDef) and n.name == 'generate_launch_description'
+               for n in tree.body)
+    for exe in ('ros2_control_node', 'robot_state_publisher', 'sim_node', 'spawner'):
+        assert f"executable='{exe}'" in text, exe
+    for word in ("'swg_arm.urdf.xacro'", "'controllers.yaml'", "'joint_state_broadcaster'",
+                 "'joint_trajectory_controller'", "FindExecutable(name='xacro')"):
+        assert word in text, word
+
+
+def test_controllers_yaml_drives_the_arm_joints_on_the_position_interface():
+    import yaml
+    cfg = yaml.safe_load((ROOT / 'config' / 'controllers.yaml').read_text())
+    cm = cfg['controller_manager']['ros__parameters']
+    assert cm['update_rate'] >= 500
+    assert cm['joint_state_broadcaster']['type'] == \
+        'joint_state_broadcaster/JointStateBroadcaster'
+    assert cm['joint_trajectory_controller']['type'] == \
+        'joint_trajectory_controller/JointTrajectoryController'
+    jtc = cfg['joint_trajectory_controller']['ros__parameters']
+    spec = load_robot_description(str(ARM))
+    assert tuple(jtc['joints']) == spec.names
+    assert jtc['command_interfaces'] == ['position']
+    assert all(j.command_interfaces == ('position',) for j in spec.joints)
+    assert set(jtc['state_interfaces']) <= set(spec.joints[0].state_interfaces)
+    assert set(jtc['constraints']) >= set(spec.names)
+
+
+def test_urdf_and_xacro_files_are_installed_and_dependencies_declared():
+    from catkin_pkg.package import parse_package
+    setup = (ROOT / 'setup.py').read_text()
+    assert "'/urdf', glob('urdf/*.xacro')" in setup
+    assert "glob('config/*.yaml')" in setup  # covers config/controllers.yaml
+    deps = {d.name for d in parse_package(str(ROOT / 'package.xml')).exec_depends}
+    for key in ('xacro', 'urdfdom_py', 'python3-lxml', 'robot_state_publisher',
+                'controller_manager', 'joint_state_broadcaster', 'joint_trajectory_controller',
+                'topic_based_ros2_control'):
+        assert key in deps, key
