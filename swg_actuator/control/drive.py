@@ -33,8 +33,9 @@ f_v 9.4 Hz, f_i 2.4 Hz) reproduce controller_node's tuning for the article's gea
 (K_p 20 1/s, K_v 100 N·m·s/rad, K_i 1500 N·m/rad on J = 1.69 kg·m²).
 
 Anti-windup by conditional integration, as in :mod:`swg_actuator.control.law`: the
-integrator holds while the torque is saturated and the error drives it further, and
-|I| never exceeds what the motor can deliver.
+integrator holds while the torque is saturated (|T_o + T_cmd| > T_max·|i|, the
+feed-forward counted) and the error drives it further, and |I| never exceeds what
+the motor can deliver.
 """
 
 import math
@@ -187,7 +188,10 @@ def drive_torque(d, s, u, ratio, tlim, theta_i, omega_i, theta_o, omega_o, h):
         w_ref = min(max(w_ref, -d[D_WMAX]), d[D_WMAX])
         ew = w_ref - fbv
         tlim_out = tlim * abs(ratio)
-        t_out = d[D_KV] * ew + s[S_INTEGRAL]
+        # Saturation is judged on the total joint torque, feed-forward included: a
+        # torque offset (gravity compensation) that uses up the motor's headroom
+        # must stop the integrator as well (otherwise it winds up behind the limit).
+        t_out = d[D_KV] * ew + s[S_INTEGRAL] + u[U_EFFORT]
         if not ((t_out > tlim_out and ew > 0.0) or (t_out < -tlim_out and ew < 0.0)):
             s[S_INTEGRAL] += d[D_KI] * ew * h
             s[S_INTEGRAL] = min(max(s[S_INTEGRAL], -tlim_out), tlim_out)
