@@ -157,7 +157,7 @@ def simulate(values: Optional[Mapping[str, Any]], scenario: Scenario,
     Trajectory
         Arrays named by :data:`COLUMNS`; motor torque is the applied one.
     """
-    full = validate(values or {})
+    full = validate(values or {}, dt=scenario.dt)   # refuses what it cannot step
     p = to_vector(full)
     gains = gains_vector(_controller_values(scenario, full))
     sig = setpoint_vector(SETPOINT_SCHEMA.validate(scenario.setpoint))
@@ -165,12 +165,13 @@ def simulate(values: Optional[Mapping[str, Any]], scenario: Scenario,
     rows = n // scenario.record_every + 1
     out = np.zeros((rows, len(COLUMNS)))
     x = np.zeros(dyn.N_STATE) if state is None else np.array(state, dtype=float)
-    stats = np.zeros(3)
+    stats = np.zeros(dyn.N_STATS)
     used = _run(x, p, gains, law.new_controller_state(), sig,
                 scenario.mode == 'closed_loop', float(scenario.load_torque),
                 float(scenario.dt), n, scenario.record_every, out, stats)
     return Trajectory(out[:used], full, scenario,
-                      {'substeps': stats[0], 'events': stats[1], 'unlocated': stats[2]})
+                      {'substeps': stats[dyn.S_SUBSTEPS], 'events': stats[dyn.S_EVENTS],
+                       'unlocated': stats[dyn.S_UNLOCATED], 'capped': stats[dyn.S_CAPPED]})
 
 
 def _simulate_item(item):
@@ -190,7 +191,7 @@ def simulate_many(values_list: Sequence[Mapping[str, Any]], scenario: Scenario,
         Where work items run; default a ProcessPoolExecutor over all cores.
         Each work item is a pure function of (parameters, scenario).
     """
-    checked = [validate(v) for v in values_list]
+    checked = [validate(v, dt=scenario.dt) for v in values_list]
     items = [(v, scenario) for v in checked]
     if executor is None:
         workers = min(len(items), os.cpu_count() or 1)

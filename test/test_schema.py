@@ -19,15 +19,15 @@ from swg_actuator.schema import ParameterError
 
 # (name, bad value, text the value must appear as, allowed-range text)
 OUT_OF_RANGE = [
-    ('gear.stiffness', math.nan, 'nan', '(0, 1e+09] N·m/rad'),
-    ('gear.stiffness', math.inf, 'inf', '(0, 1e+09] N·m/rad'),
-    ('gear.stiffness', -math.inf, '-inf', '(0, 1e+09] N·m/rad'),
-    ('gear.stiffness', 0.0, '0.0', '(0, 1e+09] N·m/rad'),
-    ('gear.stiffness', -5.0, '-5.0', '(0, 1e+09] N·m/rad'),
-    ('motor.inertia', 0.0, '0.0', '(0, 100] kg·m²'),
-    ('motor.inertia', -2.2e-4, '-0.00022', '(0, 100] kg·m²'),
-    ('output.inertia', 0, '0.0', '(0, 100000] kg·m²'),        # shown as converted
-    ('output.inertia', math.nan, 'nan', '(0, 100000] kg·m²'),
+    ('gear.stiffness', math.nan, 'nan', '[1, 1e+08] N·m/rad'),
+    ('gear.stiffness', math.inf, 'inf', '[1, 1e+08] N·m/rad'),
+    ('gear.stiffness', -math.inf, '-inf', '[1, 1e+08] N·m/rad'),
+    ('gear.stiffness', 0.0, '0.0', '[1, 1e+08] N·m/rad'),
+    ('gear.stiffness', -5.0, '-5.0', '[1, 1e+08] N·m/rad'),
+    ('motor.inertia', 0.0, '0.0', '[1e-09, 100] kg·m²'),
+    ('motor.inertia', -2.2e-4, '-0.00022', '[1e-09, 100] kg·m²'),
+    ('output.inertia', 0, '0.0', '[1e-06, 100000] kg·m²'),        # shown as converted
+    ('output.inertia', math.nan, 'nan', '[1e-06, 100000] kg·m²'),
     ('gear.backlash', -1e-4, '-0.0001', '[0, 0.1] rad'),
     ('gear.mesh_damping', -1.0, '-1.0', '[0, 1e+06] N·m·s/rad'),
     ('gear.ratio', 0.5, '0.5', '[-1000, 1000] with |value| >= 1'),

@@ -56,21 +56,34 @@ from swg_actuator import jit_cache
 
 jit_cache.configure()  # before any @njit: a cache per kernel version
 
-__all__ = ['N_STATE', 'N_PARAMS', 'advance', 'derive', 'rhs_auto', 'classify', 'mesh_torque',
-           'deflection', 'mechanical_energy', 'substeps_for', 'SUBSTEP_CFL',
-           'STABILITY_CFL', 'EVENT_TOL']
+__all__ = ['N_STATE', 'N_PARAMS', 'N_STATS', 'PARAM_NAMES', 'advance', 'derive', 'rhs_auto',
+           'classify', 'mesh_torque', 'deflection', 'mechanical_energy', 'substeps_for',
+           'max_substeps', 'rate_terms', 'substep_rate', 'SUBSTEP_CFL', 'STABILITY_CFL',
+           'EVENT_TOL', 'MAX_SUBSTEP_RATE']
 
 # State layout.
 X_TI, X_WI, X_TO, X_WO, X_Z = 0, 1, 2, 3, 4
 N_STATE = 5
 
-# Packed parameter layout (all output-referred, SI).
+#: Packed parameter layout (all output-referred, SI): the one owner of the order.
+#: ``to_vector`` fills the entries up to ``P_TLIM``; :func:`derive` fills the
+#: last four (reciprocal inertias and the state-independent rate bounds).
+#: Adding an entry: append its name here and its ``P_*`` below (a count
+#: mismatch fails at import; ``test_model_dynamics`` checks names and order),
+#: then fill it in ``parameters.to_vector`` and use it in the kernel.
+PARAM_NAMES = (
+    'ratio', 'J_i', 'J_o', 'f_i', 'f_o', 'c_i', 'c_o', 'T_c_i', 'T_c_o', 'static_ratio',
+    'v_stribeck_i', 'v_stribeck_o', 'v_stick_i', 'v_stick_o', 'K', 'C', 'beta',
+    'piecewise', 'K1', 'K2', 'T1', 'T2', 'T_h', 'sigma', 'ripple', 'TE', 'TE_phase',
+    'T_lim',
+    # Derived by derive().
+    'inv_J_i', 'inv_J_o', 'omega', 'lambda')
+N_PARAMS = len(PARAM_NAMES)
 (P_RATIO, P_JI, P_JO, P_FI, P_FO, P_CI, P_CO, P_TCI, P_TCO, P_STATIC,
- P_VST_I, P_VST_O, P_VS_I, P_VS_O, P_K, P_C, P_BETA, P_PIECEWISE, P_K1, P_K2,
- P_T1, P_T2, P_TH, P_SIGMA, P_RIPPLE, P_TE, P_TE_PHASE, P_TLIM,
- # Derived by derive(): reciprocal inertias and the state-independent rate bounds.
- P_INV_JI, P_INV_JO, P_OMEGA, P_LAMBDA) = range(32)
-N_PARAMS = 32
+ P_VST_I, P_VST_O, P_VS_I, P_VS_O, P_K, P_C, P_BETA,
+ P_PIECEWISE, P_K1, P_K2, P_T1, P_T2, P_TH, P_SIGMA, P_RIPPLE, P_TE, P_TE_PHASE,
+ P_TLIM,
+ P_INV_JI, P_INV_JO, P_OMEGA, P_LAMBDA) = range(N_PARAMS)
 
 # Modes of the contact law.
 FREE, DAMPED, LIMITED, SEPARATING = 0, 1, 2, 3
@@ -90,9 +103,18 @@ STABILITY_CFL = 0.8
 EVENT_TOL = 1e-9
 #: Located regime changes per call to :func:`advance`; beyond it steps are accepted as is.
 MAX_EVENTS = 10000
+#: Most RK4 substeps per simulated second (2000 per 1 ms period): the bound on
+#: the work of one :func:`advance` call, ⌈h·MAX_SUBSTEP_RATE⌉ substeps (plus at
+#: most MAX_EVENTS cut steps).  At the measured 25–100 ns per substep that is
+#: 5–20 % of a core in real time.  Stiffer parameter sets are refused before
+#: they run (:func:`swg_actuator.model.parameters.check_steppable`).
+MAX_SUBSTEP_RATE = 2.0e6
 
-# Stats vector written by advance().
-S_SUBSTEPS, S_EVENTS, S_UNLOCATED = 0, 1, 2
+# Stats vector written by advance(): the first three entries always, the
+# fourth (calls cut to the substep cap) only when the vector has N_STATS
+# entries, so length-3 vectors keep working.
+S_SUBSTEPS, S_EVENTS, S_UNLOCATED, S_CAPPED = 0, 1, 2, 3
+N_STATS = 4
 
 
 @njit(cache=True, error_model='numpy')
@@ -320,13 +342,15 @@ def mechanical_energy(x, p):
             + 0.5 * p[P_CI] * x[X_TI] ** 2 + 0.5 * p[P_CO] * x[X_TO] ** 2)
 
 
-def derive(p):
-    """Fill the derived entries of a packed vector (reciprocals, rate bounds); returns p.
+def rate_terms(p):
+    """Return the parts of the rate bounds ω and λ (1/s) of a packed vector, by cause.
 
-    Rate bounds (1/s): the oscillatory ω from the stiffest spring (×2 for the
-    LIMITED mode, which doubles it; transmission error steepens the relative
-    angle by up to 1 + 2|i|e_TE) and drag springs; the real λ from damping and
-    the friction slopes at zero speed (T_s/ω_s).
+    A dict ``{name: (rate, oscillatory)}`` whose oscillatory rates sum to ω
+    and whose real rates sum to λ (see :func:`derive`).  The names:
+    ``mesh`` √(k_max(1/J_i + 1/J_o)), ``drag_i`` √(c_i/J_i), ``drag_o``
+    √(c_o/J_o), ``damping`` C(1/J_i + 1/J_o), ``friction_i`` (f_i +
+    T_s,i/ω_s,i)/J_i and ``friction_o`` (f_o + T_s,o/ω_s,o)/J_o.  The reciprocal
+    inertias must be filled (:func:`derive` does it first).
     """
     kmax = p[P_K]
     if p[P_PIECEWISE] != 0.0:
@@ -335,26 +359,82 @@ def derive(p):
     kmax *= (1.0 + 2.0 * abs(p[P_RATIO]) * p[P_TE]) ** 2
     if p[P_TH] > 0.0:
         kmax += p[P_SIGMA]
+    inv_j = p[P_INV_JI] + p[P_INV_JO]
+    return {
+        'mesh': (math.sqrt(kmax * inv_j), True),
+        'drag_i': (math.sqrt(p[P_CI] / p[P_JI]), True),
+        'drag_o': (math.sqrt(p[P_CO] / p[P_JO]), True),
+        'damping': (p[P_C] * inv_j, False),
+        'friction_i': ((p[P_FI] + p[P_TCI] * p[P_STATIC] / p[P_VS_I]) / p[P_JI], False),
+        'friction_o': ((p[P_FO] + p[P_TCO] * p[P_STATIC] / p[P_VS_O]) / p[P_JO], False),
+    }
+
+
+def derive(p):
+    """Fill the derived entries of a packed vector (reciprocals, rate bounds); returns p.
+
+    Rate bounds (1/s): the oscillatory ω from the stiffest spring (×2 for the
+    LIMITED mode, which doubles it; transmission error steepens the relative
+    angle by up to 1 + 2|i|e_TE) and drag springs; the real λ from damping and
+    the friction slopes at zero speed (T_s/ω_s).  Their parts are
+    :func:`rate_terms`.
+    """
     p[P_INV_JI] = 1.0 / p[P_JI]
     p[P_INV_JO] = 1.0 / p[P_JO]
-    inv_j = p[P_INV_JI] + p[P_INV_JO]
-    omega = math.sqrt(kmax * inv_j)
-    omega += math.sqrt(p[P_CI] / p[P_JI]) + math.sqrt(p[P_CO] / p[P_JO])
-    lam = p[P_C] * inv_j
-    lam += (p[P_FI] + p[P_TCI] * p[P_STATIC] / p[P_VS_I]) / p[P_JI]
-    lam += (p[P_FO] + p[P_TCO] * p[P_STATIC] / p[P_VS_O]) / p[P_JO]
-    p[P_OMEGA] = omega
-    p[P_LAMBDA] = lam
+    r = {name: rate for name, (rate, _) in rate_terms(p).items()}
+    p[P_OMEGA] = r['mesh'] + (r['drag_i'] + r['drag_o'])
+    p[P_LAMBDA] = r['damping'] + r['friction_i'] + r['friction_o']
     return p
 
 
+def substep_rate(p):
+    """Return the substeps per simulated second the rate bounds of ``p`` ask for (1/s).
+
+    max(ω/SUBSTEP_CFL, (ω + λ)/STABILITY_CFL) at rest (the wave-generator term
+    of :func:`substeps_for` grows with the motor speed and is left out).
+    """
+    omega, lam = p[P_OMEGA], p[P_LAMBDA]
+    return max(omega / SUBSTEP_CFL, (omega + lam) / STABILITY_CFL)
+
+
 @njit(cache=True, error_model='numpy')
-def _substeps(wi, p, h):
+def max_substeps(h):
+    """Return the substep cap of one period ``h`` (s): ⌈h·MAX_SUBSTEP_RATE⌉, at least 1."""
+    # Compared as a float first: in numba math.ceil returns an int64, and a
+    # NaN, negative or absurd period must not reach that conversion.
+    cap = h * MAX_SUBSTEP_RATE
+    if not cap > 1.0:
+        return 1
+    return math.ceil(min(cap, 1.0e9))
+
+
+@njit(cache=True, error_model='numpy')
+def _substep_demand(wi, wo, p, h):
+    """Substeps the rate bounds ask for over ``h``, not rounded (a float: may be inf or NaN).
+
+    Two parts grow with the state: the wave-generator excitation 2|i·ω_i|
+    (ripple, transmission error) and the Dahl rate σ·|dΔ/dt|/T_h, the slope
+    ∂ż/∂z of the hysteresis torque, with |dΔ/dt| ≤ |ω_i − ω_o| + 2|i|e_TE|ω_i|.
+    """
     omega = p[P_OMEGA]
+    lam = p[P_LAMBDA]
     if p[P_RIPPLE] != 0.0 or p[P_TE] != 0.0:
         omega += 2.0 * abs(p[P_RATIO] * wi)   # wave-generator excitation frequency
-    n = h * max(omega / SUBSTEP_CFL, (omega + p[P_LAMBDA]) / STABILITY_CFL)
-    return max(1, int(math.ceil(n)))
+    if p[P_TH] > 0.0:
+        rel = abs(wi - wo) + 2.0 * abs(p[P_RATIO] * wi) * p[P_TE]
+        lam += p[P_SIGMA] * rel / p[P_TH]
+    return h * max(omega / SUBSTEP_CFL, (omega + lam) / STABILITY_CFL)
+
+
+@njit(cache=True, error_model='numpy')
+def _substeps(wi, wo, p, h):
+    """Return (n, capped): the substep count, bounded by :func:`max_substeps`."""
+    n = _substep_demand(wi, wo, p, h)
+    cap = max_substeps(h)
+    # Written so that NaN (from a NaN state or rate) is capped as well.
+    if not n <= cap:
+        return cap, True
+    return max(1, math.ceil(n)), False
 
 
 @njit(cache=True, error_model='numpy')
@@ -363,9 +443,12 @@ def substeps_for(x, p, h):
 
     n = ⌈h·max(ω/SUBSTEP_CFL, (ω + λ)/STABILITY_CFL)⌉ with the rate bounds
     ω, λ of :func:`derive`; ω grows by the wave-generator frequency 2|i·ω_i|
-    when ripple or transmission error is on.
+    when ripple or transmission error is on, λ by the Dahl rate
+    σ·|dΔ/dt|/T_h when hysteresis is on.  n is capped at
+    :func:`max_substeps` (h): beyond it :func:`advance` steps with the cap
+    and counts the call in ``stats[S_CAPPED]``.
     """
-    return _substeps(x[X_WI], p, h)
+    return _substeps(x[X_WI], x[X_WO], p, h)[0]
 
 
 @njit(cache=True, error_model='numpy')
@@ -454,8 +537,20 @@ def advance(x, p, motor_torque, load_torque, h, stats):
         External load torque T_l on the output (N·m), opposing positive motion.
     h : float
         Period (s).
-    stats : ndarray, shape (3,)
-        Accumulates [substeps, located regime changes, unlocated changes].
+    stats : ndarray, shape (N_STATS,) or (3,)
+        Accumulates [substeps, located regime changes, unlocated changes,
+        calls cut to the substep cap]; a length-3 vector gets the first three.
+
+    Notes
+    -----
+    The work per call is bounded: at most :func:`max_substeps` (h) substeps
+    of equal length (the rate bounds' demand, capped), plus one extra cut
+    step for each of at most MAX_EVENTS located regime changes.  A call whose
+    demand exceeds the cap (a parameter vector that was not checked with
+    :func:`swg_actuator.model.parameters.check_steppable`, a NaN state, or a
+    wave-generator frequency grown with the motor speed) steps with the cap,
+    too long a substep for its stiffest mode, and is counted in
+    ``stats[S_CAPPED]``: the result is not to be trusted, but the call ends.
 
     Returns
     -------
@@ -467,7 +562,7 @@ def advance(x, p, motor_torque, load_torque, h, stats):
     t_in = tm * p[P_RATIO]
     ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
     simple = _is_simple(p)
-    n = _substeps(wi, p, h)
+    n, capped = _substeps(wi, wo, p, h)
     hs = h / n
     side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
     code = _code(side, mode, seg, hdir)
@@ -520,6 +615,10 @@ def advance(x, p, motor_torque, load_torque, h, stats):
         side, mode, seg, hdir = s2, m2, g2, d2
         if side == 0:
             z = 0.0          # hysteresis memory is lost when the teeth separate
+        elif not simple and p[P_TH] > 0.0:
+            # The Dahl torque stays in [−T_h, T_h] (ż = 0 at the bounds): keep it
+            # there when a substep overshoots (rounding, or a capped call).
+            z = min(max(z, -p[P_TH]), p[P_TH])
         code = _code(side, mode, seg, hdir)
     x[X_TI] = ti
     x[X_WI] = wi
@@ -529,4 +628,6 @@ def advance(x, p, motor_torque, load_torque, h, stats):
     stats[S_SUBSTEPS] += substeps
     stats[S_EVENTS] += events
     stats[S_UNLOCATED] += unlocated
+    if capped and stats.shape[0] > S_CAPPED:
+        stats[S_CAPPED] += 1
     return tm

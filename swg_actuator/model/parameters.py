@@ -23,19 +23,24 @@ J_i and f_i as output-referred instead (mesh mode at 6.7e3 rad/s).
 """
 
 import math
-from typing import Any, Dict, Mapping
+from typing import Any, Dict, Mapping, Sequence
 
 import numpy as np
 
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model.lubricant import (
     calibrated_damping_share, damping_multiplier, GREASES)
-from swg_actuator.schema import ParamSpec, Schema
+from swg_actuator.schema import ParameterError, ParamSpec, Schema
 
-__all__ = ['GEAR_SCHEMA', 'PRESETS', 'ARCMIN', 'preset', 'to_vector',
-           'output_referred', 'natural_frequency']
+__all__ = ['GEAR_SCHEMA', 'PRESETS', 'ARCMIN', 'CHECK_PERIOD', 'preset', 'validate',
+           'check_steppable', 'to_vector', 'output_referred', 'natural_frequency']
 
 ARCMIN = math.pi / (180.0 * 60.0)
+#: Control period (s) a steppability refusal names when the caller gives none
+#: (sim_node's default rate is 1 kHz).
+CHECK_PERIOD = 1.0e-3
+#: Smallest Dahl saturation deflection T_h/σ (rad) with hysteresis on.
+MIN_DAHL_DEFLECTION = 1.0e-5
 
 #: Lubricant share of damping, calibrated on the article's Grease A case.
 _DAMPING_SHARE = float(f'{calibrated_damping_share():.4g}')
@@ -47,16 +52,16 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
               symbol='i', minimum=-1000.0, maximum=1000.0, nonzero_magnitude_min=1.0),
     ParamSpec('gear.stiffness', 1.0e4, 'N·m/rad',
               'Torsional mesh stiffness; with the piecewise model, the stiffness K3 above T2',
-              symbol='K', minimum=0.0, maximum=1.0e9, exclusive_min=True),
+              symbol='K', minimum=1.0, maximum=1.0e8),
     ParamSpec('gear.stiffness_model', 'linear', '',
               'Elastic law: linear (K) or piecewise (catalog K1/K2/K3 with limit torques '
               'T1/T2)', choices=('linear', 'piecewise')),
     ParamSpec('gear.stiffness_k1', 6.0e3, 'N·m/rad',
               'Piecewise model: stiffness for |T_g| ≤ T1', symbol='K1',
-              minimum=0.0, maximum=1.0e9, exclusive_min=True),
+              minimum=1.0, maximum=1.0e8),
     ParamSpec('gear.stiffness_k2', 8.0e3, 'N·m/rad',
               'Piecewise model: stiffness for T1 < |T_g| ≤ T2', symbol='K2',
-              minimum=0.0, maximum=1.0e9, exclusive_min=True),
+              minimum=1.0, maximum=1.0e8),
     ParamSpec('gear.limit_torque_t1', 30.0, 'N·m',
               'Piecewise model: first limit torque', symbol='T1',
               minimum=0.0, maximum=1.0e6, exclusive_min=True),
@@ -89,7 +94,7 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
               maximum=math.pi),
     ParamSpec('motor.inertia', 2.2e-4, 'kg·m²',
               'Motor rotor plus wave-generator inertia at the motor shaft (output-referred '
-              'J_i = J_m·i²)', symbol='J_m', minimum=0.0, maximum=100.0, exclusive_min=True),
+              'J_i = J_m·i²)', symbol='J_m', minimum=1.0e-9, maximum=100.0),
     ParamSpec('motor.viscous_friction', 0.01, 'N·m·s/rad',
               'Viscous friction at the motor shaft at the reference temperature '
               '(output-referred f_i = f_m·i²)', symbol='f_m', minimum=0.0, maximum=1.0e3),
@@ -104,7 +109,7 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
               minimum=0.0, maximum=1.0e4, exclusive_min=True),
     ParamSpec('output.inertia', 0.284, 'kg·m²',
               'Load inertia at the output shaft', symbol='J_o',
-              minimum=0.0, maximum=1.0e5, exclusive_min=True),
+              minimum=1.0e-6, maximum=1.0e5),
     ParamSpec('output.viscous_friction', 0.01, 'N·m·s/rad',
               'Viscous friction at the output at the reference temperature',
               symbol='f_o', minimum=0.0, maximum=1.0e6),
@@ -118,11 +123,11 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
               minimum=1.0, maximum=10.0),
     ParamSpec('friction.stribeck_velocity', 0.05, 'rad/s',
               'Stribeck velocity, at each shaft (motor side at the motor)',
-              symbol='ω_st', minimum=0.0, maximum=1.0e3, exclusive_min=True),
+              symbol='ω_st', minimum=1.0e-6, maximum=1.0e3),
     ParamSpec('friction.stick_velocity', 0.01, 'rad/s',
               'Coulomb regularisation: friction is T_c·tanh(ω/ω_s); below ω_s a shaft '
               'under a torque smaller than T_c creeps instead of sticking exactly',
-              symbol='ω_s', minimum=0.0, maximum=10.0, exclusive_min=True),
+              symbol='ω_s', minimum=1.0e-6, maximum=10.0),
     ParamSpec('temperature', 20.0, '°C',
               'Gear and lubricant temperature', symbol='T', minimum=-60.0, maximum=150.0),
     ParamSpec('lubricant', 'grease_a', '',
@@ -170,15 +175,136 @@ def preset(name: str, **overrides: Any) -> Dict[str, Any]:
     return validate(values)
 
 
-def validate(values: Mapping[str, Any], base: Mapping[str, Any] = None) -> Dict[str, Any]:
-    """Validate a (partial) set against the schema and the cross-parameter rules."""
+def validate(values: Mapping[str, Any], base: Mapping[str, Any] = None,
+             dt: float = CHECK_PERIOD) -> Dict[str, Any]:
+    """Validate a (partial) set against the schema and the cross-parameter rules.
+
+    The rules across parameters: T2 > T1; with hysteresis on, a Dahl
+    saturation deflection T_h/σ of at least MIN_DAHL_DEFLECTION; and the set must be steppable
+    (:func:`check_steppable`; ``dt`` is the control period in s its refusal
+    names).
+
+    Raises
+    ------
+    swg_actuator.schema.ParameterError
+        With one line naming the parameter, the value and what is allowed.
+    """
     full = GEAR_SCHEMA.validate(values, base)
     if full['gear.limit_torque_t2'] <= full['gear.limit_torque_t1']:
-        from swg_actuator.schema import ParameterError
         raise ParameterError(
             f"gear.limit_torque_t2 = {full['gear.limit_torque_t2']!r} refused: must exceed "
             f"gear.limit_torque_t1 = {full['gear.limit_torque_t1']!r}")
+    th, sigma = full['gear.hysteresis_torque'], full['gear.hysteresis_stiffness']
+    if 0.0 < th < MIN_DAHL_DEFLECTION * sigma:
+        # The Dahl torque saturates over φ_h = T_h/σ; its rate σ|dΔ/dt|/T_h = |dΔ/dt|/φ_h
+        # grows without bound as φ_h → 0.  1e-5 rad (2 arcsec, far below a catalog
+        # hysteresis loop, which is arcminutes wide) keeps it under the substep
+        # cap up to |dΔ/dt| ≈ 16 rad/s.
+        lead = 'gear.hysteresis_stiffness' if 'gear.hysteresis_stiffness' in values else (
+            'gear.hysteresis_torque')
+        raise ParameterError(
+            f'{lead} = {full[lead]!r} refused: the Dahl saturation deflection T_h/σ = '
+            f'{th:g}/{sigma:g} = {th / sigma:.3g} rad is below {MIN_DAHL_DEFLECTION:g} rad '
+            f'(allowed: gear.hysteresis_torque 0 (off) or >= {MIN_DAHL_DEFLECTION:g}·σ)')
+    check_steppable(full, dt, changed=tuple(values))
     return full
+
+
+# What each part of the rate bounds (dynamics.rate_terms) is made of, for the
+# refusal: its words and the parameters that set it (the inertia is added by
+# _stiff_parameters, whichever side is lighter).
+_RATE_CAUSES = {
+    'mesh': ('mesh mode √(2K(1/J_i + 1/J_o))', ()),
+    'drag_i': ('motor drag-spring mode √(c_m/J_m)', ('motor.linear_drag', 'motor.inertia')),
+    'drag_o': ('output drag-spring mode √(c_o/J_o)', ('output.linear_drag', 'output.inertia')),
+    'damping': ('mesh damping rate C(1/J_i + 1/J_o)', ('gear.mesh_damping',)),
+    'friction_i': ('motor friction rate (f_m + T_s,m/ω_s)/J_m', ('motor.inertia',)),
+    'friction_o': ('output friction rate (f_o + T_s,o/ω_s)/J_o', ('output.inertia',)),
+}
+
+
+def _stiff_parameters(cause: str, full: Mapping[str, Any], p: np.ndarray):
+    """Names of the parameters that set rate ``cause`` (stiffness or loss first, then inertia)."""
+    names = list(_RATE_CAUSES[cause][1])
+    if cause == 'mesh':
+        names = ['gear.stiffness']
+        if full['gear.stiffness_model'] == 'piecewise':
+            names = [max(('gear.stiffness', 'gear.stiffness_k1', 'gear.stiffness_k2'),
+                         key=lambda n: full[n])]
+        if full['gear.hysteresis_torque'] > 0.0:
+            names.append('gear.hysteresis_stiffness')
+    if cause in ('mesh', 'damping'):
+        lighter = (['motor.inertia', 'gear.ratio'] if p[dyn.P_INV_JI] >= p[dyn.P_INV_JO]
+                   else ['output.inertia'])
+        names += lighter
+    if cause in ('friction_i', 'friction_o'):
+        side = 'motor' if cause == 'friction_i' else 'output'
+        # The larger of the two slopes at rest: viscous f, or Coulomb T_s/ω_s.
+        coulomb = (full[f'{side}.coulomb_friction'] * full['friction.static_ratio']
+                   / full['friction.stick_velocity'])
+        lead = ([f'{side}.coulomb_friction', 'friction.stick_velocity']
+                if coulomb > full[f'{side}.viscous_friction'] else [f'{side}.viscous_friction'])
+        names = lead + names
+    return names
+
+
+def check_steppable(values: Mapping[str, Any], dt: float = CHECK_PERIOD,
+                    changed: Sequence[str] = ()) -> None:
+    """Refuse a complete parameter set the integrator cannot step in bounded work.
+
+    The kernel takes n = ⌈h·max(ω/SUBSTEP_CFL, (ω + λ)/STABILITY_CFL)⌉ RK4
+    substeps per period h (rate bounds ω, λ of
+    :func:`swg_actuator.model.dynamics.derive`) and never more than
+    ⌈h·MAX_SUBSTEP_RATE⌉ (2000 per 1 ms period).  A set whose substep rate
+    max(ω/SUBSTEP_CFL, (ω + λ)/STABILITY_CFL) exceeds MAX_SUBSTEP_RATE is
+    refused here, for every period alike (the rule is a rate, so a set that
+    passes is never cut by the cap at rest, whatever the period).
+
+    Parameters
+    ----------
+    values : mapping
+        A complete, schema-valid parameter set (:func:`validate` output).
+    dt : float
+        The caller's control period (s), named in the refusal.
+    changed : sequence of str
+        Parameters just set; if one of them makes the set stiff it leads the message.
+
+    Raises
+    ------
+    swg_actuator.schema.ParameterError
+        One line: the parameter that leads, its value, the others that make
+        the mode stiff, the substeps needed per period and the cap.
+
+    Examples
+    --------
+    >>> literal = preset('article_literal')
+    >>> check_steppable(literal, 1e-3)
+    >>> try:
+    ...     check_steppable(dict(literal, **{'gear.stiffness': 1e8}), 1e-3)
+    ... except ParameterError as exc:
+    ...     msg = str(exc)
+    >>> msg.split(' with ')[0], msg.split('needs ')[1].split(',')[0]
+    ('gear.stiffness = 100000000.0 refused:', '1.59e+04 RK4 substeps per 0.001 s period')
+    """
+    p = to_vector(values)
+    rate = dyn.substep_rate(p)
+    if rate <= dyn.MAX_SUBSTEP_RATE:
+        return
+    terms = dyn.rate_terms(p)
+    cause = max(terms, key=lambda c: terms[c][0] / (
+        dyn.SUBSTEP_CFL if terms[c][1] else dyn.STABILITY_CFL))
+    names = _stiff_parameters(cause, values, p)
+    lead = next((n for n in names if n in changed), names[0])
+    shown = {n: float(values[n]) for n in names}       # a float's repr, also for numpy input
+    others = ', '.join(f'{n} = {shown[n]!r}' for n in names if n != lead)
+    words = _RATE_CAUSES[cause][0]
+    unit = 'rad/s' if terms[cause][1] else '1/s'
+    cap = dyn.max_substeps(dt)
+    raise ParameterError(
+        f'{lead} = {shown[lead]!r} refused: with {others} the {words} is '
+        f'{terms[cause][0]:.3g} {unit} and needs {math.ceil(rate * dt):.4g} RK4 substeps per '
+        f'{dt:g} s period, allowed at most {cap} ({dyn.MAX_SUBSTEP_RATE:g} per simulated '
+        'second)')
 
 
 def output_referred(values: Mapping[str, Any]) -> Dict[str, float]:

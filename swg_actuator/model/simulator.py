@@ -27,7 +27,7 @@ from typing import Any, Dict, Mapping, Optional
 import numpy as np
 
 from swg_actuator.model import dynamics as dyn
-from swg_actuator.model.parameters import to_vector, validate
+from swg_actuator.model.parameters import CHECK_PERIOD, to_vector, validate
 
 __all__ = ['GearSimulator']
 
@@ -41,23 +41,40 @@ class GearSimulator:
         Parameter values (partial sets are completed with schema defaults).
     state : array_like, shape (5,), optional
         Initial output-referred state [θ_i, ω_i, θ_o, ω_o, z]; zero by default.
+    dt : float
+        The control period (s) it will be stepped with, named when a parameter
+        set is refused as too stiff to step
+        (:func:`~swg_actuator.model.parameters.check_steppable`).
+
+    Raises
+    ------
+    swg_actuator.schema.ParameterError
+        If a value is refused or the set is too stiff to step.
+
+    Attributes
+    ----------
+    stats : ndarray, shape (dynamics.N_STATS,)
+        Accumulated [substeps, located regime changes, unlocated changes,
+        steps cut to the substep cap] (:func:`~swg_actuator.model.dynamics.advance`).
 
     Examples
     --------
     >>> sim = GearSimulator({'gear.backlash': 0.0})
     >>> for _ in range(100):
     ...     _ = sim.step(motor_torque=0.5, load_torque=0.0, dt=1e-3)
-    >>> round(sim.time, 6), sim.output_velocity > 0
-    (0.1, True)
+    >>> round(sim.time, 6), bool(sim.output_velocity > 0), sim.capped_steps
+    (0.1, True, 0)
     """
 
-    def __init__(self, values: Optional[Mapping[str, Any]] = None, state=None):
-        self.values: Dict[str, Any] = validate(values or {})
+    def __init__(self, values: Optional[Mapping[str, Any]] = None, state=None,
+                 dt: float = CHECK_PERIOD):
+        self.dt = float(dt)
+        self.values: Dict[str, Any] = validate(values or {}, dt=self.dt)
         self.p = to_vector(self.values)
         self.initial_state = (np.zeros(dyn.N_STATE) if state is None
                               else np.array(state, dtype=float))
         self.x = self.initial_state.copy()
-        self.stats = np.zeros(3)
+        self.stats = np.zeros(dyn.N_STATS)
         self.time = 0.0
         self.applied_motor_torque = 0.0
 
@@ -84,9 +101,10 @@ class GearSimulator:
         Raises
         ------
         swg_actuator.schema.ParameterError
-            If any value is refused; nothing is changed then.
+            If any value is refused, or the new set is too stiff to step at
+            the period ``dt`` given at construction; nothing is changed then.
         """
-        new_values = validate(changes, base=self.values)
+        new_values = validate(changes, base=self.values, dt=self.dt)
         new_p = to_vector(new_values)
         self.x = _remap_state(self.x, self.p, new_p)
         self.values = new_values
@@ -94,6 +112,11 @@ class GearSimulator:
         return new_values
 
     # Outputs (REP-103 units).
+    @property
+    def capped_steps(self) -> int:
+        """Steps cut to the substep cap: 0 unless the state outgrew the rate bounds."""
+        return int(self.stats[dyn.S_CAPPED])
+
     @property
     def ratio(self) -> float:
         """Signed gear ratio i."""

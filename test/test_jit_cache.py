@@ -1,0 +1,90 @@
+"""The numba cache directory: private to the user, keyed on every module with njit code.
+
+Specification: numba unpickles index files from its cache directory, so the
+fallback under the shared temporary directory is used only if it is a real
+directory owned by the user with mode 0700; one that is open to others, a
+symlink or owned by another user is left alone and a fresh private directory
+is used instead.  Every module of the package that defines njit functions is
+in ``KERNEL_MODULES`` (else an edit to it could leave a stale cached kernel).
+"""
+
+import os
+from pathlib import Path
+import re
+import stat
+import tempfile
+
+import pytest
+
+from swg_actuator import jit_cache
+
+PACKAGE = Path(jit_cache.__file__).resolve().parent
+
+
+def _mode(path):
+    return stat.S_IMODE(os.lstat(path).st_mode)
+
+
+def test_every_module_with_njit_code_is_a_kernel_module():
+    jitted = sorted(str(p.relative_to(PACKAGE)) for p in PACKAGE.rglob('*.py')
+                    if re.search(r'^\s*@(numba\.)?njit\b', p.read_text(), re.M))
+    assert 'model/dynamics.py' in jitted          # the search finds what it must
+    assert set(jitted) <= set(jit_cache.KERNEL_MODULES), (
+        f'add to jit_cache.KERNEL_MODULES: {sorted(set(jitted) - set(jit_cache.KERNEL_MODULES))}')
+    for rel in jit_cache.KERNEL_MODULES:
+        assert (PACKAGE / rel).is_file(), rel
+
+
+def test_private_dir_is_made_with_mode_0700(tmp_path):
+    path = jit_cache.private_dir(tmp_path / 'cache')
+    assert path == tmp_path / 'cache' and _mode(path) == 0o700
+    assert jit_cache.private_dir(path) == path        # found again: reused
+
+
+def test_directory_open_to_others_is_not_used(tmp_path):
+    shared = tmp_path / 'cache'
+    shared.mkdir()
+    os.chmod(shared, 0o777)
+    path = jit_cache.private_dir(shared)
+    assert path != shared and path.parent == tmp_path
+    assert path.name.startswith('cache-') and _mode(path) == 0o700
+    assert os.lstat(path).st_uid == os.getuid()
+    assert _mode(shared) == 0o777                      # left alone
+
+
+def test_symlink_is_not_followed(tmp_path):
+    elsewhere = tmp_path / 'elsewhere'
+    elsewhere.mkdir(mode=0o700)
+    link = tmp_path / 'cache'
+    link.symlink_to(elsewhere)
+    path = jit_cache.private_dir(link)
+    assert path not in (link, elsewhere) and _mode(path) == 0o700
+
+
+@pytest.mark.skipif(os.getuid() != 0, reason='needs root to give a directory away')
+def test_directory_of_another_user_is_not_used(tmp_path):
+    theirs = tmp_path / 'cache'
+    theirs.mkdir(mode=0o700)
+    os.chown(theirs, 4242, 4242)
+    path = jit_cache.private_dir(theirs)
+    assert path != theirs and os.lstat(path).st_uid == os.getuid()
+
+
+def test_read_only_home_falls_back_to_a_private_temporary_directory(tmp_path, monkeypatch):
+    blocker = tmp_path / 'not_a_dir'
+    blocker.write_text('')                         # XDG_CACHE_HOME under a file: unusable
+    monkeypatch.setenv('XDG_CACHE_HOME', str(blocker / 'cache'))
+    tmp = tmp_path / 'tmp'
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, 'gettempdir', lambda: str(tmp))
+    # Someone else got there first with an open directory of the predictable name.
+    squatted = tmp / f'swg_actuator-numba-{os.getuid()}'
+    squatted.mkdir()
+    os.chmod(squatted, 0o777)
+    path = jit_cache.cache_dir()
+    assert path.parent != squatted and path.parent.parent == tmp
+    assert _mode(path.parent) == 0o700 and os.lstat(path.parent).st_uid == os.getuid()
+    assert path.name == jit_cache._digest() and path.is_dir()
+    # With the name free, the predictable per-user directory is made private and used.
+    os.chmod(squatted, 0o700)
+    assert jit_cache.cache_dir().parent == squatted
