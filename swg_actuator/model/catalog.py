@@ -21,8 +21,6 @@ K in units of 10⁴ N·m/rad; inertias in 10⁻⁴ kg·m².
 import math
 from typing import Any, Dict, Tuple
 
-from swg_actuator.model.parameters import PRESETS
-
 __all__ = ['CATALOG_PRESETS', 'PUBLISHED_TORSION', 'preset_values', 'preset_names',
            'torsion_angle']
 
@@ -83,6 +81,9 @@ PUBLISHED_TORSION: Dict[str, Tuple[float, float]] = {
 
 
 def _all_presets() -> Dict[str, Dict[str, Any]]:
+    # Imported here, not at the top: parameters.py may import CATALOG_PRESETS from
+    # this module to merge them into its PRESETS.
+    from swg_actuator.model.parameters import PRESETS
     return {**PRESETS, **CATALOG_PRESETS}
 
 
