@@ -9,11 +9,20 @@ only the interfaces the robot description declares for it, and counts the rest:
 * a name that is no joint of the robot: ``unknown_joints`` (its values are never
   used; the names are kept for diagnostics);
 * a value that is not finite or beyond the joint's bound: ``rejected_values``;
-* a non-empty array whose length differs from ``name`` (the message cannot be
-  matched): ``malformed_messages``, nothing of it used;
+* arrays that are neither aligned with ``name`` nor packed as TopicBasedSystem
+  packs them (below): ``malformed_messages``, nothing of it used;
 * a value on an interface the joint does not declare: ``ignored_values`` (the
   plugin sends every joint's full command vectors; only non-zero ones are
   counted, as zero is what it sends for an unused interface).
+
+Two array layouts are read.  *Aligned*: every non-empty array is as long as
+``name`` and element k belongs to joint k (what a JointState usually is, and what
+the plugin sends when all joints declare the same interfaces).  *Packed*: the
+newer TopicBasedSystem ``write()`` pushes, joint by joint in name order, only the
+interfaces that joint declares, so with mixed interfaces the position array holds
+the positions of the joints that declare position, in name order, and so on.  A
+packed message is decoded with the robot's own declarations (the same URDF), and
+only when every name is known and every array is used up exactly.
 
 No ROS import: the router reads any object with ``name``, ``position``,
 ``velocity`` and ``effort`` sequences (e.g.
@@ -56,29 +65,58 @@ class CommandRouter:
         """Return the usable ``(joint index, interface, value)`` triples of ``msg``."""
         self.counts['messages'] += 1
         names: Sequence[str] = msg.name
-        arrays = [(f, getattr(msg, f)) for f in COMMAND_FIELDS]
-        if not names or any(len(a) not in (0, len(names)) for _, a in arrays):
+        arrays = {f: getattr(msg, f) for f in COMMAND_FIELDS}
+        if not names:
             self.counts['malformed_messages'] += 1
             return []
+        if all(len(a) in (0, len(names)) for a in arrays.values()):
+            pairs = self._aligned(names, arrays)
+        else:
+            pairs = self._packed(names, arrays)
+            if pairs is None:
+                self.counts['malformed_messages'] += 1
+                return []
         out = []
+        for j, field, v in pairs:
+            if field not in self._declared[j]:
+                if v != 0.0:
+                    self.counts['ignored_values'] += 1
+                continue
+            if not math.isfinite(v) or abs(v) > self.bounds[field]:
+                self.counts['rejected_values'] += 1
+                continue
+            out.append((j, field, float(v)))
+        return out
+
+    def _unknown(self, name: str) -> None:
+        self.counts['unknown_joints'] += 1
+        if name not in self.unknown_names and len(self.unknown_names) < _MAX_UNKNOWN_NAMES:
+            self.unknown_names.append(name)
+
+    def _aligned(self, names, arrays):
+        pairs = []
         for k, name in enumerate(names):
             j = self._index.get(name)
             if j is None:
-                self.counts['unknown_joints'] += 1
-                if name not in self.unknown_names and len(self.unknown_names) < _MAX_UNKNOWN_NAMES:
-                    self.unknown_names.append(name)
+                self._unknown(name)
                 continue
-            declared = self._declared[j]
-            for field, values in arrays:
-                if not values:
-                    continue
-                v = values[k]
-                if field not in declared:
-                    if v != 0.0:
-                        self.counts['ignored_values'] += 1
-                    continue
-                if not math.isfinite(v) or abs(v) > self.bounds[field]:
-                    self.counts['rejected_values'] += 1
-                    continue
-                out.append((j, field, float(v)))
-        return out
+            pairs += [(j, f, a[k]) for f, a in arrays.items() if a]
+        return pairs
+
+    def _packed(self, names, arrays):
+        used = dict.fromkeys(COMMAND_FIELDS, 0)
+        pairs = []
+        for name in names:
+            j = self._index.get(name)
+            if j is None:
+                self._unknown(name)
+                return None     # what it declares is unknown: the packing cannot be read
+            for f in COMMAND_FIELDS:
+                if f in self._declared[j]:
+                    if used[f] >= len(arrays[f]):
+                        return None
+                    pairs.append((j, f, arrays[f][used[f]]))
+                    used[f] += 1
+        if any(used[f] != len(arrays[f]) for f in COMMAND_FIELDS):
+            return None
+        return pairs
