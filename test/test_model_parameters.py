@@ -60,3 +60,29 @@ def test_substep_rule_resolves_the_mesh_mode():
         omega_limited = math.sqrt(2.0 * p[dyn.P_K] * (p[dyn.P_INV_JI] + p[dyn.P_INV_JO]))
         assert h / n * omega_limited <= dyn.SUBSTEP_CFL * (1.0 + 1e-12)
         assert h / n * (p[dyn.P_OMEGA] + p[dyn.P_LAMBDA]) <= dyn.STABILITY_CFL * (1.0 + 1e-12)
+
+
+def test_packed_layout_has_one_owner():
+    # PARAM_NAMES owns the order: P_<NAME> is its index, N_PARAMS its length, and
+    # no other P_* index exists.
+    names = dyn.PARAM_NAMES
+    assert dyn.N_PARAMS == len(names) == len(set(names))
+    for k, name in enumerate(names):
+        assert getattr(dyn, 'P_' + name.upper()) == k, name
+    indices = {n for n in vars(dyn) if n.startswith('P_') and isinstance(getattr(dyn, n), int)}
+    assert indices == {'P_' + n.upper() for n in names}
+
+
+def test_to_vector_fills_every_entry_it_owns():
+    # Every entry up to P_TLIM is set from the schema values: perturbing the catalog
+    # preset's values one at a time (and its stiffness model) reaches each of them.
+    base = preset('catalog_piecewise')
+    p0 = to_vector(base)
+    reached = set()
+    for name, value in base.items():
+        if isinstance(value, float):
+            changed = dict(base, **{name: value * 1.5 + 0.25})
+            reached |= set(np.flatnonzero(to_vector(changed) != p0).tolist())
+    linear = to_vector(dict(base, **{'gear.stiffness_model': 'linear'}))
+    reached |= set(np.flatnonzero(linear != p0).tolist())
+    assert set(range(dyn.P_TLIM + 1)) <= reached

@@ -66,18 +66,20 @@ X_TI, X_WI, X_TO, X_WO, X_Z = 0, 1, 2, 3, 4
 N_STATE = 5
 
 #: Packed parameter layout (all output-referred, SI): the one owner of the order.
-#: ``to_vector`` fills the entries up to ``P_TLIM``; :func:`derive` fills the
-#: last four (reciprocal inertias and the state-independent rate bounds).
-#: Adding an entry: append its name here and its ``P_*`` below (a count
-#: mismatch fails at import; ``test_model_dynamics`` checks names and order),
-#: then fill it in ``parameters.to_vector`` and use it in the kernel.
+#: Entry k is named ``PARAM_NAMES[k]`` and indexed by ``P_<NAME>`` (upper case).
+#: ``parameters.to_vector`` fills the entries up to ``tlim``; :func:`derive`
+#: fills the last four (reciprocal inertias and the state-independent rate
+#: bounds).  Adding an entry: append its name here and its ``P_*`` below (a
+#: count mismatch fails at import, a wrong order ``test_model_parameters``),
+#: fill it in ``to_vector`` and use it in the kernel (and in :func:`derive`'s
+#: rate bounds and :func:`_is_simple` if it changes the stiffness or the model).
 PARAM_NAMES = (
-    'ratio', 'J_i', 'J_o', 'f_i', 'f_o', 'c_i', 'c_o', 'T_c_i', 'T_c_o', 'static_ratio',
-    'v_stribeck_i', 'v_stribeck_o', 'v_stick_i', 'v_stick_o', 'K', 'C', 'beta',
-    'piecewise', 'K1', 'K2', 'T1', 'T2', 'T_h', 'sigma', 'ripple', 'TE', 'TE_phase',
-    'T_lim',
+    'ratio', 'ji', 'jo', 'fi', 'fo', 'ci', 'co', 'tci', 'tco', 'static',
+    'vst_i', 'vst_o', 'vs_i', 'vs_o', 'k', 'c', 'beta',
+    'piecewise', 'k1', 'k2', 't1', 't2', 'th', 'sigma', 'ripple', 'te', 'te_phase',
+    'tlim',
     # Derived by derive().
-    'inv_J_i', 'inv_J_o', 'omega', 'lambda')
+    'inv_ji', 'inv_jo', 'omega', 'lambda')
 N_PARAMS = len(PARAM_NAMES)
 (P_RATIO, P_JI, P_JO, P_FI, P_FO, P_CI, P_CO, P_TCI, P_TCO, P_STATIC,
  P_VST_I, P_VST_O, P_VS_I, P_VS_O, P_K, P_C, P_BETA,

@@ -43,7 +43,7 @@ class RobotSimulator:
     >>> sim.set_command(0, 'position', 0.01)
     >>> for _ in range(2000):
     ...     sim.step(1e-3)
-    >>> abs(sim.outputs()[0, 0] - 0.01) < 1e-4
+    >>> bool(abs(sim.outputs()[0, 0] - 0.01) < 1e-4)
     True
     """
 
