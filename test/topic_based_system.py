@@ -393,6 +393,8 @@ class JointTrajectoryStreamer:
         self._sampled = False
         self._before: Tuple[int, TrajectoryPoint] = (0, TrajectoryPoint(0, []))
         self.desired: Optional[TrajectoryPoint] = None
+        #: Start of the active trajectory (ns): its stamp, or its first sample time.
+        self.start_ns: Optional[int] = None
 
     def set_trajectory(self, points: Sequence[TrajectoryPoint], stamp_ns: int = 0) -> None:
         """Hand a trajectory to the controller (thread-safe; taken at the next update).
@@ -438,12 +440,14 @@ class JointTrajectoryStreamer:
         if pending is not None:
             self._start, self._points = pending
             self._sampled = False
+            self.start_ns = None
         if self._points is None:
             return
         if not self._sampled:
             self._before = (time_ns, self._current_state())
         sample_at = time_ns + (period_ns if self.sample_ahead else 0)
         point = self._sample(sample_at)
+        self.start_ns = self._start
         if point is None:
             return
         self.desired = point

@@ -1,0 +1,219 @@
+"""The example arm under a ros2_control stack: the real sim_node against the emulation.
+
+sim_node runs the 6-joint ``urdf/swg_arm.urdf.xacro`` (robot mode) as a real process;
+the test process runs topic_based_ros2_control's TopicBasedSystem, a
+joint_trajectory_controller streaming a trajectory on the position interfaces and
+controller_manager's read/update/write loop (test/topic_based_system.py, emulated
+from their sources).  Every command the emulation sent is logged with its stamp and
+replayed through :class:`~swg_actuator.model.robot_simulator.RobotSimulator`:
+
+* lockstep (``clock_mode: sim``, the loop on /clock): the replay equals the live
+  states bit for bit;
+* real time (wall clock, the plugin's default threshold): the instant a command
+  takes effect is known only to within the periods between its stamp and its
+  arrival, so live states are compared with the replays that apply each command
+  at the earliest step its stamp allows (R0) and one step later (R1); the live run
+  lies within the spread of those replays (bound below);
+
+and the tracking error is what the batch simulator predicts for the ideal stream.
+"""
+
+import numpy as np
+import pytest
+from ros_harness import DOMAIN_ID, NodeProcess, Probe, stamp_ns
+from sensor_msgs.msg import JointState
+from topic_based_system import (ControllerManagerLoop, hardware_info,
+                                JointTrajectoryStreamer, TopicBasedSystem, TrajectoryPoint)
+
+from swg_actuator.model.joints import O_EFFORT, O_POSITION, O_VELOCITY
+from swg_actuator.model.robot_simulator import RobotSimulator
+from swg_actuator.robot.description import load_robot_description
+
+ROBOT = 'urdf/swg_arm.urdf.xacro'
+RATE = 1000
+H_NS = 1_000_000_000 // RATE
+#: Each joint to its own target, from rest, in 2 s (rad).
+TARGETS = [0.30, -0.20, 0.25, -0.40, 0.50, -0.35]
+MOVE_NS = 2_000_000_000
+
+
+@pytest.fixture(scope='module')
+def probe():
+    p = Probe('test_robot_probe')
+    yield p
+    p.close()
+
+
+def _trajectory():
+    """Rest to TARGETS in MOVE_NS: points with velocities, so JTC's cubic spline."""
+    n = len(TARGETS)
+    return [TrajectoryPoint(0, [0.0] * n, [0.0] * n),
+            TrajectoryPoint(MOVE_NS, TARGETS, [0.0] * n)]
+
+
+def _state_row(m):
+    return (stamp_ns(m.header.stamp), tuple(m.name), tuple(m.position), tuple(m.velocity),
+            tuple(m.effort))
+
+
+def _run(probe, tmp, sim_args, threshold, use_sim_time, settle_ns):
+    info = hardware_info(ROBOT)
+    if threshold is not None:
+        info.hardware_parameters['trigger_joint_command_threshold'] = str(threshold)
+    hw = TopicBasedSystem(info)
+    states = probe.collect(JointState, hw.states_topic, _state_row)
+    sim = NodeProcess('sim_node', ['-p', f'robot_description:={ROBOT}', *sim_args],
+                      log_dir=tmp)
+    cm = None
+    try:
+        probe.spin_until(lambda: states, 60.0, 'the first state from sim_node')
+        jtc = JointTrajectoryStreamer(hw)
+        jtc.set_trajectory(_trajectory())
+        cm = ControllerManagerLoop(hw, jtc, RATE, use_sim_time=use_sim_time,
+                                   domain_id=DOMAIN_ID)
+        cm.start()
+        probe.spin_until(lambda: cm.sent, 30.0, 'the first command')
+        end = cm.sent[0][0] + MOVE_NS + settle_ns
+        probe.spin_until(lambda: states[-1][0] >= end, 120.0,
+                         f'states up to {end * 1e-9:.3f} s')
+        assert cm.error is None, cm.error
+        assert sim.alive(), sim.log()
+    finally:
+        if cm is not None:
+            cm.stop()
+        sim.stop()
+        probe.drop_subscriptions()
+    return info, states, cm
+
+
+def _live(states, names):
+    """Return stamps and (k, joint) arrays of θ_o, ω_o, T_g from the received states."""
+    assert all(s[1] == tuple(names) for s in states), 'state names differ from the URDF'
+    stamps = np.array([s[0] for s in states], dtype=np.int64)
+    assert np.all(np.diff(stamps) > 0), 'states out of order or repeated'
+    return stamps, np.array([s[2] for s in states]), np.array([s[3] for s in states]), \
+        np.array([s[4] for s in states])
+
+
+def _replay(spec, n_steps, commands_at):
+    """Run a RobotSimulator through ``n_steps`` with ``commands_at[k]`` set before step k→k+1.
+
+    Returns (n_steps + 1, joints, 3) [θ_o, ω_o, T_g]; row 0 is the initial (rest) state.
+    """
+    sim = RobotSimulator(spec)
+    out = np.empty((n_steps + 1, len(spec.joints), 3))
+    cols = [O_POSITION, O_VELOCITY, O_EFFORT]
+    out[0] = sim.outputs()[:, cols]
+    for k in range(n_steps):
+        for name, value in commands_at.get(k, {}).items():
+            sim.set_command(spec.index(name), 'position', value)
+        sim.step(H_NS * 1e-9)
+        out[k + 1] = sim.outputs()[:, cols]
+    return out
+
+
+def _positions(msg):
+    return dict(zip(msg.name, msg.position))
+
+
+def test_lockstep_trajectory_replays_bit_for_bit(probe, tmp_path):
+    # -1: in lockstep a skipped write would leave sim_node waiting for its timeout.
+    info, states, cm = _run(
+        probe, tmp_path, ['-p', 'clock_mode:=sim', '-p', 'lockstep:=true',
+                          '-p', 'time_scale:=0.0', '-p', 'command_timeout:=0.5'],
+        threshold=-1, use_sim_time=True, settle_ns=300_000_000)
+    spec = load_robot_description(ROBOT)
+    stamps, pos, vel, eff = _live(states, spec.names)
+    assert np.all(np.diff(stamps) == H_NS), 'lockstep states not one period apart'
+    # The replay starts at the first state the probe received: the arm at rest.
+    assert not np.any(pos[0]) and not np.any(vel[0]) and not np.any(eff[0])
+    t0 = stamps[0]
+    # The first command received after state k drives step k→k+1 (sim_node counts
+    # later ones as stale): a command stamped t_k on the /clock-driven node clock
+    # answers state k.
+    commands_at = {}
+    for stamp, msg in cm.sent:
+        k, rem = divmod(stamp - t0, H_NS)
+        assert rem == 0, f'command stamp {stamp} not on a state instant'
+        if k >= 0:
+            commands_at.setdefault(int(k), _positions(msg))
+    ref = _replay(spec, len(stamps) - 1, commands_at)
+    assert np.array_equal(ref[:, :, 0], pos)
+    assert np.array_equal(ref[:, :, 1], vel)
+    assert np.array_equal(ref[:, :, 2], eff)
+    # The comparison sees a one-period error in when commands apply.
+    shifted = _replay(spec, len(stamps) - 1, {k + 1: c for k, c in commands_at.items()})
+    assert not np.array_equal(shifted[:, :, 0], pos)
+    # and the arm did follow: every joint within 1 mrad of its target after 2.3 s
+    assert np.max(np.abs(pos[-1] - TARGETS)) < 1e-3, pos[-1]
+
+
+def _ideal_commands(stamps, start_ns):
+    """Return JTC's stream sampled at every state instant t_k (the batch counterpart).
+
+    The trajectory starts where the live controller's did (``start_ns``); the
+    command for step k→k+1 is the sample at t_k, and no write is skipped.
+    """
+    info = hardware_info(ROBOT)
+    info.hardware_parameters['trigger_joint_command_threshold'] = '-1'
+    hw = TopicBasedSystem(info)
+    jtc = JointTrajectoryStreamer(hw)
+    jtc.set_trajectory(_trajectory(), stamp_ns=start_ns)
+    out = {}
+    for k, t in enumerate(stamps):
+        jtc.update(int(t), H_NS)
+        if jtc.desired is not None:
+            out[k] = _positions(hw.write())
+    return out
+
+
+def test_realtime_trajectory_with_default_threshold(probe, tmp_path):
+    info, states, cm = _run(probe, tmp_path, [], threshold=None, use_sim_time=False,
+                            settle_ns=500_000_000)
+    assert TopicBasedSystem(info).threshold == 1e-5       # the plugin's default
+    spec = load_robot_description(ROBOT)
+    stamps, pos, vel, eff = _live(states, spec.names)
+    assert not np.any(pos[0]) and not np.any(vel[0])
+    # States by step index from their stamps: the probe shares the test process (and
+    # its interpreter lock) with the 1 kHz loop and may lose a state from the
+    # 10-deep volatile queue now and then; a missing state is skipped in the
+    # comparison, not a misaligned one.  A slip of sim_node (re-anchored stamps)
+    # would show as a stamp off the grid.
+    steps, rem = np.divmod(stamps - stamps[0], H_NS)
+    assert not np.any(rem), 'sim_node re-anchored its stamps (a slip) during the run'
+    n = int(steps[-1])
+    grid = stamps[0] + H_NS * np.arange(n + 1)
+    early = {}
+    late = {}
+    for stamp, msg in cm.sent:
+        k = int(np.searchsorted(grid, stamp)) - 1
+        if 0 <= k < n:
+            early[k] = _positions(msg)
+            late[k + 1] = _positions(msg)
+    r0 = _replay(spec, n, early)[steps, :, 0]
+    r1 = _replay(spec, n, late)[steps, :, 0]
+    spread = np.max(np.abs(r1 - r0))
+    err = np.minimum(np.abs(pos - r0), np.abs(pos - r1)).max()
+    # Bound: a live run applies each command at R0's step or later; one step later
+    # everywhere is R1.  Commands landing two steps late (a late wake of sim_node on
+    # the shared machine) can add as much again, so twice the R0/R1 spread.
+    assert err <= 2 * spread + 1e-9, (err, spread)
+    assert spread > 0.0
+    # Tracking error against the ideal stream (every period, no threshold), batch.
+    ideal_cmd = _ideal_commands(grid[:-1], cm.controller.start_ns)
+    ideal = _replay(spec, n, ideal_cmd)[steps, :, 0]
+    live_track = np.max(np.abs(pos - ideal))
+    desired = np.array([[ideal_cmd.get(k - 1, {}).get(nm, 0.0) for nm in spec.names]
+                        for k in steps])
+    # Tracking error: the JTC command of step k−1→k against the state it produced.
+    track_live = np.max(np.abs(desired - pos))
+    track_batch = np.max(np.abs(desired - ideal))
+    assert abs(track_live - track_batch) <= 2 * spread + 1e-5, (track_live, track_batch)
+    print(f'realtime: tracking error live {track_live:.4e} rad, batch {track_batch:.4e} rad; '
+          f'replay error {err:.3e} rad, R0/R1 spread {spread:.3e} rad, '
+          f'live vs ideal stream {live_track:.3e} rad, skipped writes {cm.hw.skipped}, '
+          f'sent {len(cm.sent)}, cycles {len(cm.cycles)}, states {len(steps)} of {n + 1}')
+    assert live_track <= 2 * spread + 1e-5, live_track
+    assert np.max(np.abs(pos[-1] - TARGETS)) < 1e-3, pos[-1]
+    # With the default threshold the loop stops writing once the arm has arrived.
+    assert cm.hw.skipped > 0
