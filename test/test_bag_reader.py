@@ -113,3 +113,43 @@ def test_required_topics_error_lists_what_is_there():
     assert r.require('topic') == ['/topic']
     with pytest.raises(BagError, match=r'has no topic joint_states \(topics: /parameter_events'):
         r.require('topic', 'joint_states')
+
+
+def _one_topic_bag(path, payloads):
+    from swg_actuator.bag.writer import BagWriter
+    with BagWriter(path) as w:
+        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
+        for i, data in enumerate(payloads):
+            w.write('/joint_states', data, 1_000 + i)
+    return path
+
+
+def test_undecodable_messages_are_counted_per_topic_not_fatal(tmp_path):
+    # a JointState with no stamp, no names, no arrays: 4-byte header + 4+4+4 (stamp, frame
+    # id length 1 + NUL, padding) + four empty sequences
+    ok = (b'\x00\x01\x00\x00' + bytes(8) + b'\x01\x00\x00\x00\x00' + bytes(3)
+          + bytes(16))
+    big_endian = b'\x00\x00\x00\x00' + bytes(range(1, 21))      # 24 bytes, body inconsistent
+    r = BagReader(_one_topic_bag(tmp_path / 'b', [ok, big_endian, ok[:9], ok]))
+    msgs = list(r.messages())
+    assert len(msgs) == 2 and all(list(m.message.name) == [] for m in msgs)
+    assert r.undecodable == {'/joint_states': 2}
+    assert r.undecodable_errors['/joint_states'].startswith('error: unpack_from')
+    assert [m.log_time_ns for m in r.messages()] == [1000, 1003]   # counts reset per pass
+    assert r.undecodable == {'/joint_states': 2}
+
+
+def test_metadata_path_escaping_the_bag_is_refused(tmp_path):
+    (tmp_path / 'b').mkdir()
+    (tmp_path / 'b' / 'metadata.yaml').write_text(
+        'rosbag2_bagfile_information:\n  relative_file_paths: [../secret.mcap]\n')
+    (tmp_path / 'secret.mcap').write_bytes(b'\x89MCAP0\r\n' + bytes(100))
+    with pytest.raises(BagError, match=r"entry '../secret.mcap' refused: it points outside"):
+        BagReader(tmp_path / 'b')
+
+
+def test_magic_only_file_is_truncated(tmp_path):
+    f = tmp_path / 'x.mcap'
+    f.write_bytes(b'\x89MCAP0\r\n')
+    with pytest.raises(BagError, match=r'is truncated \(8 bytes, a complete MCAP has at least'):
+        BagReader(f)
