@@ -229,6 +229,30 @@ def test_csp_step_response_has_the_cascade_closed_form():
     assert abs(theta[-1] - amplitude) <= 1e-8
 
 
+@pytest.mark.parametrize('backlash', [0.0, None], ids=['no-backlash', 'article-backlash'])
+def test_csp_on_the_load_encoder_is_stable(backlash):
+    # drive.feedback = output: position on θ_o, velocity on the motor (dual loop).
+    # Closing the velocity loop on ω_o too put the 33 Hz mesh resonance inside it
+    # and a 0.01 rad step ended in a ±0.075 rad saturated limit cycle.
+    values = {'drive.feedback': 'output'}
+    if backlash is not None:
+        values['gear.backlash'] = backlash
+    sim = _robot(values, ('position',))
+    sim.set_command(0, 'position', 0.01)
+    late = []
+    for k in range(5000):
+        sim.step(H)
+        if k >= 3000:
+            late.append(sim.X[0, dyn.X_TO] - 0.01)
+    beta = 0.5 * sim.values[0]['gear.backlash']
+    if beta == 0.0:
+        assert np.abs(late).max() <= 1e-9
+    else:
+        # The integral on the load side hunts across the gap (the classic backlash
+        # limit cycle), bounded by the gap: measured 1.6 mrad with β = 1.16 mrad.
+        assert np.abs(late).max() <= 2.0 * beta
+
+
 # -- anti-windup ---------------------------------------------------------------------------
 
 def _linear_overshoot(kv, ki, j, e0):

@@ -13,8 +13,10 @@ and produces the motor torque.  Modes (CiA 402 names)::
     CST (effort):    T_ref = T_cmd / i                                    (torque at the joint)
     current loop:    T_m ← T_m + (sat(T_ref, ±T_max) − T_m)·(1 − e^{−ω_c·h})
 
-θ_fb, ω_fb come from the motor encoder (θ_m/i, ω_m/i; ``drive.feedback: motor``,
-as a drive without a secondary encoder) or the output (θ_o, ω_o).  T_cmd is the
+θ_fb comes from the motor encoder (θ_m/i; ``drive.feedback: motor``, as a drive
+without a secondary encoder) or a load encoder on the output (θ_o; ``output``);
+ω_fb is the motor encoder's ω_m/i in both cases, as dual-loop drives close the
+velocity loop on the motor side of the compliant gear.  T_cmd is the
 effort command (a torque feed-forward in CSP/CSV, as CiA 402's torque offset) and
 ω_cmd the velocity command (velocity offset in CSP).  The closed current loop is a
 first-order lag of bandwidth ω_c = 2π·f_c, integrated exactly over each drive
@@ -92,7 +94,8 @@ DRIVE_SCHEMA = Schema('servo drive', (
               'Output-referred inertia the tuning assumes; 0 = the gear\'s own '
               'J_m·i² + J_o', symbol='J', minimum=0.0, maximum=1.0e6),
     ParamSpec('drive.feedback', 'motor', '',
-              'Encoder the loops close on: motor (θ_m/i, ω_m/i) or output (θ_o, ω_o)',
+              'Encoder the position loop closes on: motor (θ_m/i) or output (θ_o, a '
+              'load encoder); the velocity loop always uses the motor (ω_m/i)',
               choices=('motor', 'output')),
     ParamSpec('drive.substeps', 4, '1',
               'Drive loop updates per simulator period (4 at 1 kHz: a 4 kHz drive)',
@@ -177,10 +180,13 @@ def drive_torque(d, s, u, ratio, tlim, theta_i, omega_i, theta_o, omega_o, h):
     mode = int(d[D_MODE])
     t_ref = u[U_EFFORT] / ratio
     if mode != MODE_EFFORT:
-        if d[D_MOTOR_FB] != 0.0:
-            fb, fbv = theta_i, omega_i
-        else:
-            fb, fbv = theta_o, omega_o
+        # The velocity loop always closes on the motor encoder; a load encoder
+        # serves the position loop only (dual-loop).  Closing the velocity loop
+        # through the compliant mesh puts its resonance inside the loop: at the
+        # default tuning the loop gain there is ≈ 2π·f_v/ω_n·Q ≈ 3 for any stiffness
+        # (measured: ±0.075 rad limit cycle for a 0.01 rad step on the article gear).
+        fb = theta_i if d[D_MOTOR_FB] != 0.0 else theta_o
+        fbv = omega_i
         if mode == MODE_POSITION:
             w_ref = d[D_KP] * (u[U_POSITION] - fb) + d[D_FF] * u[U_VELOCITY]
         else:
