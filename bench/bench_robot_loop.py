@@ -1,0 +1,179 @@
+"""Benchmark of sim_node's robot mode under the ros2_control emulation: CPU, jitter, rate.
+
+For each robot (the 6-joint ``urdf/swg_arm.urdf.xacro`` and the one-joint
+``test/data/one_joint.urdf``, one after the other in the same run) it starts
+sim_node (1 kHz, wall clock) as a real process in an isolated ROS domain and drives
+it through test/topic_based_system.py: TopicBasedSystem with the plugin's defaults,
+a joint_trajectory_controller streaming a sine on every joint's position interface
+and controller_manager's read/update/write loop at ``--cm-rate`` (1000 Hz by default:
+swg_arm's controllers.yaml rate and sim_node's).  Over ``--duration`` s it prints:
+
+* sim_node CPU, % of one core, from utime+stime in /proc/<pid>/stat;
+* achieved rate: states per second of stamp time against the nominal rate;
+* p99 period jitter |Δt − 1/rate| from the receive times of consecutive states at a
+  probe (DDS ``received_timestamp``), from their publish times
+  (``source_timestamp``) and from the state stamps;
+* the load average, since the machine is shared.
+
+Run: ``.venv/bin/python bench/bench_robot_loop.py --duration 10``
+"""
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, '..', 'test'))
+
+from topic_based_system import (ControllerManagerLoop, hardware_info,  # noqa: E402
+                                JointTrajectoryStreamer, TopicBasedSystem, TrajectoryPoint)
+
+__all__ = ['main', 'run_robot']
+
+_HZ = os.sysconf('SC_CLK_TCK')
+ROBOTS = {'swg_arm (6 joints)': 'urdf/swg_arm.urdf.xacro',
+          'one joint': 'test/data/one_joint.urdf'}
+
+
+def _cpu_seconds(pid):
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / _HZ
+
+
+def _sine(n, duration_s, amplitude=0.2, frequency=0.5, step_s=0.05):
+    """Trajectory points every ``step_s`` with positions and velocities (JTC cubic)."""
+    pts = []
+    w = 2 * math.pi * frequency
+    for i in range(int(duration_s / step_s) + 1):
+        t = i * step_s
+        pts.append(TrajectoryPoint(int(t * 1e9),
+                                   [amplitude * math.sin(w * t)] * n,
+                                   [amplitude * w * math.cos(w * t)] * n))
+    return pts
+
+
+def _p99(x):
+    return float(np.percentile(np.abs(x), 99)) if len(x) else float('nan')
+
+
+def run_robot(path, duration, rate, cm_rate, domain, warmup=2.0):
+    """Run one robot for ``duration`` s and return its figures as a dict."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    info = hardware_info(path)
+    hw = TopicBasedSystem(info)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node('bench_robot_probe', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    states = []
+    node.create_subscription(
+        JointState, hw.states_topic,
+        lambda m, i: states.append((m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec,
+                                    i['source_timestamp'], i['received_timestamp'])),
+        QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    sim = subprocess.Popen([sys.executable, '-m', 'swg_actuator.nodes.sim_node', '--ros-args',
+                            '--log-level', 'warn', '-p', f'robot_description:={path}',
+                            '-p', f'rate:={rate}'],
+                           env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    cm = None
+
+    def spin_until(pred, timeout, what):
+        end = time.monotonic() + timeout
+        while not pred():
+            if time.monotonic() > end:
+                raise RuntimeError(f'timed out waiting for {what}')
+            ex.spin_once(timeout_sec=0.01)
+    try:
+        spin_until(lambda: states, 60.0, f'states from sim_node ({path})')
+        jtc = JointTrajectoryStreamer(hw)
+        jtc.set_trajectory(_sine(len(info.joints), duration + warmup + 5.0))
+        cm = ControllerManagerLoop(hw, jtc, cm_rate, domain_id=domain)
+        cm.start()
+        t_end = time.monotonic() + warmup
+        spin_until(lambda: time.monotonic() > t_end, warmup + 1, 'warm-up')
+        first = len(states)
+        cpu0 = _cpu_seconds(sim.pid)
+        w0 = time.monotonic()
+        t_end = w0 + duration
+        spin_until(lambda: time.monotonic() > t_end, duration + 1, 'the run')
+        wall = time.monotonic() - w0
+        cpu = (_cpu_seconds(sim.pid) - cpu0) / wall
+        s0 = states[first][0]
+        s1 = s0 + int(duration * 0.9e9)
+        spin_until(lambda: states[-1][0] >= s1, 20.0, 'the probe to catch up')
+        sent, cycles = len(cm.sent), len(cm.cycles)
+    finally:
+        if cm is not None:
+            cm.stop()
+        sim.send_signal(signal.SIGINT)
+        try:
+            sim.wait(8.0)
+        except subprocess.TimeoutExpired:
+            sim.kill()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    st = np.array([s for s in states[first:] if s0 <= s[0] < s1], dtype=np.int64)
+    period_ns = 1e9 / rate
+    span = (s1 - s0) * 1e-9
+    per_stamp = np.diff(st[:, 0]) / period_ns          # 1 unless a state was lost
+
+    def jitter(col):
+        return (np.diff(st[:, col]) - period_ns * per_stamp) * 1e-6
+    return {
+        'robot': path, 'joints': len(info.joints), 'duration_s': wall,
+        'sim_node_cpu_percent': 100.0 * cpu,
+        'rate_hz': len(st) / span, 'rate_error_percent': 100.0 * (len(st) / span - rate) / rate,
+        'lost_at_probe': int(np.sum(per_stamp - 1)),
+        'jitter_p99_ms_receive': _p99(jitter(2)),
+        'jitter_p99_ms_publish': _p99(jitter(1)),
+        'jitter_p99_ms_stamp': _p99((np.diff(st[:, 0]) - period_ns * np.round(per_stamp))
+                                    * 1e-6),
+        'cm_rate_hz': cm_rate, 'cm_cycles': cycles, 'commands_sent': sent,
+        'skipped_writes': hw.skipped,
+    }
+
+
+def main(argv=None):
+    """Command-line entry: run both robots and print the figures."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--duration', type=float, default=10.0)
+    ap.add_argument('--rate', type=float, default=1000.0, help='sim_node rate (Hz)')
+    ap.add_argument('--cm-rate', type=int, default=1000, help='controller_manager rate (Hz)')
+    ap.add_argument('--json', help='also write the figures to this file')
+    args = ap.parse_args(argv)
+    if args.duration <= 0.0 or args.rate <= 0.0 or args.cm_rate <= 0:
+        print(f'duration = {args.duration}, rate = {args.rate}, cm-rate = {args.cm_rate} '
+              'refused: all must be positive', file=sys.stderr)
+        return 2
+    domain = (os.getpid() % 100) + 1
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    out = {'load_average_before': os.getloadavg(), 'robots': {}}
+    for label, path in ROBOTS.items():
+        out['robots'][label] = run_robot(path, args.duration, args.rate, args.cm_rate, domain)
+    out['load_average_after'] = os.getloadavg()
+    text = json.dumps(out, indent=2)
+    print(text)
+    if args.json:
+        with open(args.json, 'w') as f:
+            f.write(text + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
