@@ -60,7 +60,7 @@ class ParamSpec:
 
     @property
     def kind(self) -> str:
-        """Return the parameter type: ``'bool'``, ``'integer'``, ``'double'``, ``'string'``."""
+        """Return the type: bool, integer, double, string or string_array."""
         if isinstance(self.default, bool):
             return 'bool'
         if isinstance(self.default, int):
@@ -69,6 +69,8 @@ class ParamSpec:
             return 'double'
         if isinstance(self.default, str):
             return 'string'
+        if isinstance(self.default, tuple) and all(isinstance(v, str) for v in self.default):
+            return 'string_array'
         raise TypeError(f'unsupported default type for {self.name}')
 
     def range_text(self) -> str:
@@ -79,6 +81,8 @@ class ParamSpec:
             return 'true or false'
         if self.kind == 'string':
             return 'any string'
+        if self.kind == 'string_array':
+            return 'a list of strings'
         lo = '-inf' if self.minimum is None else _fmt(self.minimum)
         hi = 'inf' if self.maximum is None else _fmt(self.maximum)
         left = '(' if self.exclusive_min or self.minimum is None else '['
@@ -110,6 +114,11 @@ class ParamSpec:
             if self.choices and value not in self.choices:
                 raise self._error(value, f'must be {self.range_text()}')
             return value
+        if kind == 'string_array':
+            if (not isinstance(value, (list, tuple))
+                    or not all(isinstance(v, str) for v in value)):
+                raise self._error(value, f'must be a list of strings, {allowed}')
+            return tuple(value)
         # Numeric: bool is an int subclass in Python and must not sneak in.
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self._error(value, f'must be a number ({kind}), {allowed}')

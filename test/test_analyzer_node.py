@@ -102,7 +102,7 @@ def test_records_without_loss_publishes_lag_and_closes_on_sigint(ros_env, tmp_pa
     assert lags, log
     assert lags[-1] == pytest.approx(LAG_DEG, abs=0.2)          # deg, online
     rec = next(s for s in diags[-1].status if s.name.endswith('recorder'))
-    assert rec.level == b'\x00', rec.message
+    assert rec.level == b'\x00', (rec.message, [(kv.key, kv.value) for kv in rec.values])
     # metadata.yaml complete after SIGINT, counts equal what was published: zero loss
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     counts = {t['topic_metadata']['name']: t['message_count']

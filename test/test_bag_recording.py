@@ -68,7 +68,19 @@ def test_late_message_then_burst_on_a_jittery_clock_is_no_loss():
     stamps[700] += 3 * MS                    # published 3 ms late; the next ones catch up
     stamps[701:704] = stamps[700] + np.arange(1, 4) * 10_000
     g = gaps_of(np.sort(stamps))
-    assert g.gaps >= 1 and g.missing == 0
+    assert g.gaps >= 1 and g.missing == 0 and not g.on_grid
+    ended_late = gaps_of(list(np.sort(stamps)[:1000]) + [1002 * MS])
+    assert ended_late.missing == 0 and ended_late.gaps == 2   # gaps reported, not loss
+
+
+def test_a_publisher_falling_behind_then_catching_up_lost_nothing():
+    # stamped on a wall clock: 3 late messages in a row (6 ms behind), then a burst
+    stamps = [k * MS for k in range(300)] + [302 * MS, 305 * MS, 306 * MS]
+    stamps += [306 * MS + k * 10_000 for k in range(1, 5)] + [k * MS for k in range(307, 400)]
+    g = gaps_of(stamps)
+    assert g.gaps == 2 and g.missing == 0
+    real = [k * MS for k in range(300)] + [302 * MS] + [k * MS for k in range(303, 400)]
+    assert gaps_of(real).missing == 2          # on a grid the same gap is loss
 
 
 def test_unsteady_stream_gets_no_gap_count():

@@ -99,12 +99,17 @@ class StampGaps:
     only if the stream is steady (three quarters of them within 25 % of the median);
     an unsteady topic (``/diagnostics`` from several nodes) gets no gap count.
 
-    A delta Δ > ``tolerance``·p between consecutive stamps is a gap (``gaps``).  Its
-    missing messages are counted from the stamp a before it over the next ``settle``
-    messages: ``round((s − a)/p) − seen since a``, the smallest value of that window.
-    On a stream stamped on a grid (sim_node) that is ``round(Δ/p) − 1``; on one
-    stamped with a jittery clock, a late message followed by a burst is no loss; and a
-    short window keeps an error of p from adding up.
+    A delta Δ > ``tolerance``·p between consecutive stamps is a gap (``gaps``).  From
+    the stamp a before the first gap, until ``settle`` messages pass without one, the
+    deficit ``round((s − a)/p) − seen since a`` is followed; the missing count is its
+    smallest value since the latest gap (losses happen only at gaps).  On a stream
+    stamped on a grid (sim_node) that is the sum of ``round(Δ/p) − 1``; on one stamped
+    with a jittery clock, late messages followed by a burst are no loss; and a window
+    of limited length keeps an error of p from adding up.  Missing messages are counted
+    only while the stream is on a grid (every delta a whole number of periods, ±2 %, as
+    sim_node stamps t_k = t_0 + k/rate): on a stream stamped with a jittery clock a
+    learned p is a few percent off and a late last message looks like a loss, so there
+    only the gaps are reported.
 
     A stamp more than ``restart_periods`` periods older than the newest starts a new
     time base (publisher restarted); one less far back is out of order (counted; it
@@ -123,7 +128,7 @@ class StampGaps:
         Messages after the last gap over which its missing count is settled.
     """
 
-    def __init__(self, learn=32, tolerance=1.5, restart_periods=1000.0, settle=16):
+    def __init__(self, learn=32, tolerance=1.5, restart_periods=1000.0, settle=1000):
         self.learn = int(learn)
         self.tolerance = float(tolerance)
         self.restart_periods = float(restart_periods)
@@ -136,13 +141,14 @@ class StampGaps:
         self.newest_ns = None
         self._committed = 0
         self._stamps: List[int] = []       # learning: the first stamps
-        self._open = None                  # [anchor a, seen since a, deficits, left, gaps]
+        self._open = None                  # window after a gap, see _Window
+        self.on_grid = True                # every delta a whole number of periods
 
     @property
     def missing(self) -> int:
         """Messages missing so far (see the class docstring)."""
         o = self._open
-        return self._committed + (max(min(o[2]), 0) if o else 0)
+        return self._committed + (max(o.deficit, 0) if o and self.on_grid else 0)
 
     def add(self, stamp_ns: int) -> None:
         """Add the next stamp (ns)."""
@@ -161,9 +167,9 @@ class StampGaps:
             elif delta < 0:
                 self.out_of_order += 1
                 o = self._open
-                if o is not None and stamp_ns > o[0]:
-                    o[1] += 1
-                    o[2].append(round((last - o[0]) / p) - o[1])
+                if o is not None and stamp_ns > o.anchor:
+                    o.seen += 1
+                    o.deficit = min(o.deficit, round((last - o.anchor) / p) - o.seen)
             return
         self.newest_ns = stamp_ns
         if not p:
@@ -174,26 +180,35 @@ class StampGaps:
     def _step(self, stamp_ns, last, delta):
         p = self.period_ns
         o = self._open
-        if delta > self.tolerance * p:
+        gap = delta > self.tolerance * p
+        r = delta % p
+        if self.on_grid and min(r, p - r) > 0.02 * p:
+            self.on_grid = False
+        if gap:
             self.gaps += 1
             if o is None:
-                o = self._open = [last, 0, [], 0, []]
-            o[4].append(delta)
-            o[3] = self.settle
-            run = o[4][-8:]
-            if len(run) == 8 and max(run) - min(run) <= 0.1 * min(run):
+                o = self._open = _Window(last)
+            o.gaps += 1
+            o.run.append(delta)
+            o.left = self.settle
+            run = o.run
+            if len(run) == run.maxlen and max(run) - min(run) <= 0.1 * min(run):
                 # the publisher changed its rate: these were periods, not gaps
-                self.gaps -= len(o[4])
+                self.gaps -= o.gaps
                 self.rate_changes += 1
-                self.period_ns = sorted(run)[4]
+                self.period_ns = sorted(run)[len(run) // 2]
                 self._open = None
                 return
         elif o is None:
             return
-        o[1] += 1
-        o[2].append(round((stamp_ns - o[0]) / p) - o[1])
-        o[3] -= 1
-        if o[3] <= 0:
+        else:
+            o.run.clear()
+        o.seen += 1
+        deficit = round((stamp_ns - o.anchor) / p) - o.seen
+        # losses happen only at gaps: the count is the smallest deficit since the last one
+        o.deficit = deficit if gap else min(o.deficit, deficit)
+        o.left -= 1
+        if o.left <= 0:
             self._commit()
 
     def _commit(self):
@@ -214,6 +229,16 @@ class StampGaps:
                 self._step(b, a, b - a)
         else:
             self._stamps = [stamp_ns]
+
+
+class _Window:
+    """Messages after a gap: anchor stamp a, messages seen since, smallest deficit."""
+
+    __slots__ = ('anchor', 'seen', 'deficit', 'left', 'gaps', 'run')
+
+    def __init__(self, anchor):
+        self.anchor, self.seen, self.deficit, self.left, self.gaps = anchor, 0, 1 << 62, 0, 0
+        self.run = deque(maxlen=8)         # consecutive gap deltas (rate change)
 
 
 class TopicStats:
@@ -368,7 +393,8 @@ class TopicRecorder:
             row = {'received': st.received, 'recorded': st.recorded,
                    'duplicates_skipped': st.duplicates, 'malformed_skipped': st.malformed,
                    'middleware_lost': st.middleware_lost, 'stamp_gaps': st.gaps.gaps,
-                   'missing_in_gaps': st.gaps.missing, 'period_ns': st.gaps.period_ns}
+                   'missing_in_gaps': st.gaps.missing, 'period_ns': st.gaps.period_ns,
+                   'on_grid': int(st.gaps.on_grid and st.gaps.period_ns > 0)}
             lag = st.lag_ns(now_ns) if now_ns is not None else None
             if lag is not None:
                 row['lag_ms'] = lag // 1_000_000

@@ -1,0 +1,194 @@
+"""The recorder's ROS side: raw subscriptions taken by one thread through one wait set.
+
+Through the executor every 1 kHz message costs a wait-set rebuild over all of the
+node's entities (measured: 126 % CPU at 2000 msg/s, 73 % with this thread).  So the
+subscriptions belong to a callback group the executor never runs
+(:class:`~swg_actuator.nodes.polling.NeverScheduled`) and this thread blocks on a wait
+set over all of them, taking each message serialized.  Every message is handed to
+``on_message``; an exception from it is logged and counted, never fatal to the thread.
+QoS follows the publishers (:func:`swg_actuator.bag.qos.adapt_request_to_offers`).
+"""
+
+from contextlib import ExitStack
+import importlib
+import threading
+
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
+
+from swg_actuator.bag.qos import adapt_request_to_offers, QosProfile as Offer
+from swg_actuator.nodes.polling import NeverScheduled
+from swg_actuator.nodes.raw_message import parse_joint_state
+
+__all__ = ['RecorderLoop', 'offers', 'decoder_for', 'message_class']
+
+# Messages taken from one subscription per wake-up, so that one busy topic (a
+# 5000-deep history replay) cannot hold the others back for long.
+_BATCH = 500
+
+
+def message_class(type_name):
+    """Return the rosidl class of ``pkg/msg/Type`` (ImportError/AttributeError if absent)."""
+    pkg, _, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def decoder_for(type_name):
+    """Return ``decode(bytes) -> message`` that raises on data that cannot be decoded.
+
+    JointState goes through :func:`parse_joint_state` (a fifth of rclpy's cost, ≈ 3 µs);
+    other types through rclpy's typesupport (≈ 10–15 µs).  Both raise on truncated or
+    inconsistent CDR (rclpy raises ``RMWError``, so callers catch ``Exception``).
+    """
+    if type_name == 'sensor_msgs/msg/JointState':
+        return parse_joint_state
+    cls = message_class(type_name)
+    return lambda data: deserialize_message(data, cls)
+
+
+def _ns(duration):
+    return int(duration.nanoseconds)
+
+
+def offers(node, topic):
+    """Return the offered QoS of ``topic``'s publishers as :class:`~swg_actuator.bag.qos.QosProfile`."""  # noqa: E501
+    out = []
+    for info in node.get_publishers_info_by_topic(topic):
+        q = info.qos_profile
+        out.append(Offer(
+            reliability=('best_effort' if q.reliability == ReliabilityPolicy.BEST_EFFORT
+                         else 'reliable'),
+            durability=('transient_local' if q.durability == DurabilityPolicy.TRANSIENT_LOCAL
+                        else 'volatile'),
+            history=q.history.name.lower(), depth=int(q.depth),
+            deadline_ns=_ns(q.deadline), lifespan_ns=_ns(q.lifespan),
+            liveliness=q.liveliness.name.lower(),
+            liveliness_lease_ns=_ns(q.liveliness_lease_duration),
+            avoid_ros_namespace_conventions=bool(q.avoid_ros_namespace_conventions)))
+    return out
+
+
+class _Sub:
+    __slots__ = ('name', 'type', 'sub', 'qos')
+
+
+class RecorderLoop:
+    """Raw subscriptions of one node, drained by one thread.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        Owner of the subscriptions.
+    on_message : callable(name, data, info)
+        Called on the recorder thread for every message; ``info`` holds
+        ``source_timestamp`` and ``received_timestamp`` (ns).
+    on_lost : callable(name, count)
+        Middleware ``message_lost`` events (best-effort subscriptions).
+    on_error : callable(name, exc)
+        An exception escaped ``on_message`` (the thread goes on).
+    """
+
+    def __init__(self, node, on_message, on_lost, on_error):
+        self._node = node
+        self._on_message, self._on_lost, self._on_error = on_message, on_lost, on_error
+        self._lock = threading.Lock()        # guards the subscription set
+        self._subs = {}
+        self._never = NeverScheduled()
+        self._running = False
+        self._thread = None
+
+    def subscribed(self, name):
+        """Return the SubscriptionQos ``name`` is subscribed with, None if it is not."""
+        s = self._subs.get(name)
+        return None if s is None else s.qos
+
+    def adapt(self, name, type_name):
+        """(Re-)subscribe ``name`` if its publishers' offers call for another QoS.
+
+        Returns True when a new subscription was made (the caller counts it: the
+        publishers' history may be delivered again).
+        """
+        s = self._subs.get(name)
+        qos = adapt_request_to_offers(name, offers(self._node, name),
+                                      default=None if s is None else s.qos)
+        if s is not None and (s.qos.reliability, s.qos.durability) == (
+                qos.reliability, qos.durability):
+            return False
+        for text in qos.warnings:
+            self._node.get_logger().warn(text)
+        cls = message_class(type_name)
+        with self._lock:
+            if s is not None:
+                self._node.destroy_subscription(s.sub)
+            s = self._subs[name] = _Sub()
+            s.name, s.type, s.qos = name, type_name, qos
+
+            def lost(info, name=name):
+                self._on_lost(name, info.total_count_change)
+
+            s.sub = self._node.create_subscription(
+                cls, name, lambda data: None, QoSProfile(
+                    history=HistoryPolicy.KEEP_LAST, depth=qos.depth,
+                    reliability=(ReliabilityPolicy.RELIABLE if qos.reliability == 'reliable'
+                                 else ReliabilityPolicy.BEST_EFFORT),
+                    durability=(DurabilityPolicy.TRANSIENT_LOCAL
+                                if qos.durability == 'transient_local'
+                                else DurabilityPolicy.VOLATILE)),
+                raw=True, callback_group=self._never,
+                event_callbacks=SubscriptionEventCallbacks(message_lost=lost))
+        return True
+
+    def start(self):
+        """Start the recorder thread."""
+        self._running = True
+        self._thread = threading.Thread(target=self._run, name='recorder', daemon=True)
+        self._thread.start()
+
+    def stop(self, timeout=2.0):
+        """Stop the thread, then take what is still queued (context still valid)."""
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout)
+        if self._node.context.ok():
+            with self._lock:
+                for s in list(self._subs.values()):
+                    self._drain(s)
+
+    def _run(self):
+        wait_set, size = None, -1
+        ctx = self._node.context
+        while self._running:
+            with self._lock:
+                subs = list(self._subs.values())
+                try:
+                    with ExitStack() as stack:
+                        for s in subs:
+                            stack.enter_context(s.sub.handle)
+                        stack.enter_context(ctx.handle)
+                        if size != len(subs):
+                            wait_set = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, ctx.handle)
+                            size = len(subs)
+                        wait_set.clear_entities()
+                        for s in subs:
+                            wait_set.add_subscription(s.sub.handle)
+                        wait_set.wait(50_000_000)          # ns: wake to see _running
+                    for s in subs:
+                        self._drain(s)
+                except Exception:
+                    if ctx.ok() and self._running:
+                        raise
+                    return                                 # shutting down
+
+    def _drain(self, s):
+        sub = s.sub
+        for _ in range(_BATCH):
+            with sub.handle:
+                item = sub.handle.take_message(sub.msg_type, True)
+            if item is None:
+                return
+            try:
+                self._on_message(s.name, *item)
+            except Exception as exc:  # noqa: BLE001 - one message must not end recording
+                self._on_error(s.name, exc)
