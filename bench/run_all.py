@@ -6,6 +6,7 @@ import sys
 
 BENCHES = [
     ['bench_integrator.py'],
+    ['bench_joints.py'],
     ['bench_sweep.py'],
     ['bench_loop.py', '--duration', '10'],
     ['bench_recorder.py', '--duration', '10', '--rates', '1000'],
