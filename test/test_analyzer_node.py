@@ -144,3 +144,94 @@ def test_unwritable_bag_path_reports_error_and_keeps_analysing(ros_env, tmp_path
     assert rec.message.startswith('not recording: cannot create bag')
     assert ana.message == 'waiting for setpoint and joint_states'   # analysis still runs
     assert rc == 0
+
+
+def _recorder_values(diags):
+    for arr in reversed(diags):
+        for st in arr.status:
+            if st.name.endswith('recorder'):
+                return st, {kv.key: kv.value for kv in st.values}
+    return None, {}
+
+
+def test_malformed_message_is_counted_skipped_and_recording_goes_on(tmp_path):
+    from rclpy.serialization import serialize_message
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+    from sensor_msgs.msg import JointState
+    from ros_harness import NodeProcess, Probe
+    bag = tmp_path / 'bad'
+    probe = Probe('malformed_probe')
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
+    ana = NodeProcess('analyzer_node', ['-p', f'bag_path:={bag}', '-p', 'publish_rate:=5.0',
+                                        '-p', 'topics:=[joint_states]'], log_dir=tmp_path)
+    try:
+        pub = probe.node.create_publisher(JointState, 'joint_states', 10)
+        probe.spin_until(lambda: _recorder_values(diags)[1].get('publishers /joint_states',
+                                                                '0') != '0',
+                         60.0, 'analyzer_node discovering the probe')
+        good = JointState(name=['input_joint', 'output_joint'], position=[0.0, 0.0],
+                          velocity=[0.0, 0.0], effort=[0.0, 0.0])
+        # big-endian encapsulation header, inconsistent body (issue 9, item 1)
+        bad = b'\x00\x00\x00\x00' + b'\xff' * 20
+        for k in range(30):
+            good.header.stamp.nanosec = k * 1_000_000
+            pub.publish(bad if k in (10, 20) else serialize_message(good))
+        probe.spin_until(lambda: _recorder_values(diags)[1].get('recorded /joint_states')
+                         == '28', 60.0, '28 recorded joint_states')
+        st, vals = _recorder_values(diags)
+        assert vals['malformed_skipped /joint_states'] == '2'
+        assert st.level == b'\x01' and 'malformed' in st.message
+        assert ana.alive()
+    finally:
+        assert ana.stop() == 0, ana.log()
+        probe.close()
+    assert 'Traceback' not in ana.log()
+    typestore = get_typestore(Stores.ROS2_JAZZY)   # the strict reader reads all of it
+    with Reader(bag) as reader:
+        n = sum(1 for c, _, raw in reader.messages()
+                if typestore.deserialize_cdr(raw, c.msgtype) is not None)
+    assert n == 28
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['custom_data']['recorder./joint_states.malformed_skipped'] == '2'
+
+
+def test_parameter_services_answer_while_an_analysis_runs(tmp_path):
+    from ros_harness import NodeProcess, Probe
+    probe = Probe('param_latency_probe')
+    diags = probe.collect(DiagnosticArray, '/diagnostics')
+    # a long window over 1 kHz data makes each analysis slow (hundreds of ms)
+    ana = NodeProcess('analyzer_node', ['-p', 'record:=false', '-p', 'window_periods:=100.0',
+                                        '-p', 'excitation_frequency:=0.5',
+                                        '-p', 'publish_rate:=50.0'], log_dir=tmp_path)
+    pub = None
+    try:
+        client = probe.params('analyzer_node')
+        pub = subprocess.Popen(
+            [sys.executable, str(ROOT / 'test' / 'synthetic_publisher.py'), '--duration', '30',
+             '--frequency', '0.5', '--wait', '30'],
+            env=dict(os.environ, PYTHONPATH=str(ROOT)), cwd=ROOT, stdout=subprocess.PIPE,
+            text=True)
+
+        def analysis_ms():
+            for arr in reversed(diags):
+                for st in arr.status:
+                    if st.name.endswith('analysis') and st.message.startswith('phase lag'):
+                        return float({kv.key: kv.value for kv in st.values}['analysis_ms'])
+            return 0.0
+        probe.spin_until(lambda: analysis_ms() > 100.0, 90.0, 'an analysis of > 100 ms')
+        worst = 0.0
+        for _ in range(10):
+            t0 = time.monotonic()
+            assert probe.get_params(client, ['window_periods']) == [100.0]
+            worst = max(worst, time.monotonic() - t0)
+        assert worst < 1.0, f'parameter get took {worst:.3f} s during {analysis_ms()} ms runs'
+        # a refused set changes nothing (the on-set check has no side effect)
+        res = probe.set_params(client, ratio=0.0)
+        assert not res[0].successful and 'ratio = 0.0 refused' in res[0].reason
+        assert probe.get_params(client, ['ratio']) == [80.0]
+    finally:
+        if pub is not None:
+            pub.kill()
+        assert ana.stop() == 0, ana.log()
+        probe.close()
