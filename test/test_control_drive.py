@@ -214,7 +214,7 @@ def test_csp_step_response_has_the_cascade_closed_form():
     sampled = _sampled_rigid_step(kp, kv, ki, j, 2.0 * math.pi * fc, H / sub, sub,
                                   amplitude, n)
     # 1. The kernel is the sampled model on a compliant gear: the residual is of the
-    #    order of the mesh deflection (T_g/K ≈ 3e-7 rad here).
+    #    order of the mesh deflection (max |Δe| = 6.2e-7 rad here; measured 1e-7 rad).
     assert deflection < 1e-6
     assert np.abs(theta - sampled).max() <= 2.0 * deflection
     # 2. Sampling at h_d = 15.6 µs (current lag 1.6 µs, e^{−ω_c·h_d} = 5.5e-5) moves
@@ -268,7 +268,7 @@ def _linear_overshoot(kv, ki, j, e0):
                          ids=['low-limit', 'feedforward-uses-headroom'])
 def test_overshoot_after_long_saturation_is_the_linear_one(torque_limit, feedforward):
     # Velocity step of 5 rad/s: the torque is saturated for 0.33 s (low limit) or
-    # 0.09 s (a 500 N·m offset balancing a 500 N·m load leaves 60 N·m of 560).
+    # 0.12 s (a 500 N·m offset balancing a 500 N·m load leaves 60 N·m of 560).
     # Conditional integration keeps I where it was (0) until K_v·e + T_ff falls below
     # the limit, at e0 = (T_max·i − T_ff)/K_v; from there the loop is linear, and its
     # overshoot is that of the PI loop from (e0, I = 0).  Measured with the drive's
