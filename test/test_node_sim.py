@@ -93,14 +93,14 @@ def test_live_parameter_changes_are_validated(probe, sim):
 
 def test_descriptors_carry_unit_and_range(probe, sim):
     client = probe.params('sim_node')
-    d_backlash, d_inertia, d_lub = probe.call(client.describe_parameters(
-        ['gear.backlash', 'output.inertia', 'lubricant'])).descriptors
+    d_backlash, d_torque, d_lub = probe.call(client.describe_parameters(
+        ['gear.backlash', 'motor.torque_limit', 'lubricant'])).descriptors
     assert d_backlash.type == ParameterType.PARAMETER_DOUBLE
     assert 'Unit: rad' in d_backlash.description
     r = d_backlash.floating_point_range[0]
     assert (r.from_value, r.to_value) == (0.0, 0.1)
-    assert not d_inertia.floating_point_range      # (0, 1e5]: not a closed ROS range
-    assert '(0, 100000]' in d_inertia.description
+    assert not d_torque.floating_point_range       # (0, 1e4]: not a closed ROS range
+    assert '(0, 10000]' in d_torque.description
     assert 'grease_a' in d_lub.additional_constraints
 
 

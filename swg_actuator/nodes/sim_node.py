@@ -60,6 +60,7 @@ from swg_actuator.nodes.polling import LoopThread, precise_sleep_until
 from swg_actuator.nodes.raw_message import JointStateView, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
+from swg_actuator.loop.step_clock import StepClock
 from swg_actuator.nodes.sim_plants import COMMAND_QOS, GearPlant, RobotPlant
 from swg_actuator.robot.spec import validate_joint
 from swg_actuator.schema import ParameterError, Schema
@@ -109,23 +110,22 @@ class SimNode(Node):
         self.rate = v['rate']
         self.dt = 1.0 / self.rate
         self.sim_clock = v['clock_mode'] == 'sim'
+        self.clock = StepClock(self.rate, self.sim_clock,
+                               wall_ns=lambda: self.get_clock().now().nanoseconds)
         self.lockstep = v['lockstep']
         self.command_every = v['command_every'] if self.robot is not None else 1
         self._apply_runtime(v)
 
         # Loop book-keeping: k steps taken since t_0 (stamps), m_0 the steady time of
         # t_0 (deadlines), both set by start(); counters for diagnostics.
-        self.k = 0
         self.published_states = 0      # state messages sent (diagnostics, exit log)
-        self.t0_ns = 0
-        self.base = (time.monotonic_ns(), 0)
         self.command_ns = None          # steady time the last accepted command was taken
         self.timed_out = True           # no command yet: torque 0 (robot: hold position)
         self.load = 0.0
         self.answered = False           # lockstep: command for state k is here
         self.waiting_since = time.monotonic()
-        self.counts = dict(overruns=0, slips=0, rejected_commands=0, rejected_load=0,
-                           stale_commands=0, resent_states=0, resets=0, held_steps=0)
+        self.counts = dict(rejected_commands=0, rejected_load=0, stale_commands=0,
+                           resent_states=0, resets=0, held_steps=0)
         self.latency_ns = 0
         self._window = (time.monotonic(), 0, 0.0)   # wall, k, substeps at window start
         self._max_late_ns = 0
@@ -235,7 +235,7 @@ class SimNode(Node):
                 f'{n}={x}' for n, x in changes.items()))
         self._apply_runtime(self.params.values)
         if 'time_scale' in changes:
-            self.base = (time.monotonic_ns(), self.k)   # keep simulated time continuous
+            self.clock.rebase(time.monotonic_ns())   # keep simulated time continuous
         if 'diagnostics_rate' in changes:
             self.diag_timer.timer_period_ns = int(1e9 / changes['diagnostics_rate'])
 
@@ -243,7 +243,7 @@ class SimNode(Node):
         self.time_scale = v['time_scale']
         self.command_timeout = v['command_timeout']
         self.max_load = v['max_load_torque']
-        self.max_behind = max(1, int(v['max_catch_up'] * self.rate))
+        self.clock.configure(v['time_scale'], v['max_catch_up'])
         if hasattr(self, 'plant'):
             if self.robot is None:
                 self.plant.max_command = v['max_motor_command']
@@ -253,40 +253,21 @@ class SimNode(Node):
                                                 effort=v['max_effort_command'])
 
     # -- time ---------------------------------------------------------------------------
-    def _deadline_ns(self, k: int) -> int:
-        """Return the steady time at which step ``k`` is due."""
-        base_ns, base_k = self.base
-        scale = self.time_scale if self.sim_clock else 1.0
-        return base_ns + round((k - base_k) * 1e9 / (self.rate * scale))
-
-    def _target_step(self) -> int:
-        """Return the step index the clock says we should be at."""
-        if self.tick_timer is not None:
-            return int((self.get_clock().now().nanoseconds - self.t0_ns) * 1e-9 * self.rate)
-        base_ns, base_k = self.base
-        scale = self.time_scale if self.sim_clock else 1.0
-        return base_k + int((time.monotonic_ns() - base_ns) * 1e-9 * scale * self.rate)
+    @property
+    def k(self) -> int:
+        """Index of the newest state."""
+        return self.clock.k
 
     def _anchor(self, k: int) -> None:
-        """Make step ``k`` due now: deadline m_k and (wall clock) stamp t_k = now.
-
-        Used at start and after a slip.  Re-reading the clock for the stamps too
-        (rather than shifting t_0 by whole periods) keeps each state stamped
-        when it is published; a slip would otherwise leave the stamps up to a
-        period behind, and the offsets of successive slips add up.  With
-        ``clock_mode: sim`` only the deadline moves: simulated time slows down
-        instead of jumping, and the real-time factor shows it.
-        """
-        self.base = (time.monotonic_ns(), k)
-        if not self.sim_clock:
-            self.t0_ns = self.get_clock().now().nanoseconds - round(k * 1e9 / self.rate)
+        """Make step ``k`` due now, stamped now (see :class:`StepClock`)."""
+        self.clock.anchor(k, time.monotonic_ns())
 
     def _state_ns(self, k: int) -> int:
-        return self.t0_ns + round(k * 1e9 / self.rate)
+        return self.clock.state_ns(k)
 
     # -- loop ---------------------------------------------------------------------------
     def _realtime_once(self):
-        late = precise_sleep_until(self._deadline_ns(self.k + 1))
+        late = precise_sleep_until(self.clock.deadline_ns(self.k + 1))
         self._max_late_ns = max(self._max_late_ns, late)
         self._catch_up()
 
@@ -294,17 +275,15 @@ class SimNode(Node):
         """Take the commands, then integrate every period the clock says is owed."""
         self._take_commands()
         self._supervise()
-        behind = self._target_step() - self.k
-        if behind <= 0:
-            return
-        if behind > self.max_behind:
-            # Too far behind (debugger, suspended process): move the time base
-            # instead of integrating a burst the controller never saw.
-            self.counts['slips'] += 1
-            self._anchor(self.k + 1)
-            behind = 1
-        self.counts['overruns'] += behind - 1
-        self._step_and_publish(behind)
+        if self.tick_timer is not None:
+            target = self.clock.target_from_stamp(self.get_clock().now().nanoseconds)
+        else:
+            target = self.clock.target_step(time.monotonic_ns())
+        # Too far behind (debugger, suspended process), the clock moves its time base
+        # instead of owing a burst the controller never saw.
+        steps = self.clock.owed(target, time.monotonic_ns())
+        if steps:
+            self._step_and_publish(steps)
 
     def _must_wait(self) -> bool:
         """Return whether state k needs an answer before step k+1 (lockstep)."""
@@ -334,19 +313,17 @@ class SimNode(Node):
                     self._check_level()
                     return
         if self.time_scale > 0.0:
-            precise_sleep_until(self._deadline_ns(self.k + 1))
-            if self._target_step() - self.k > self.max_behind:
-                self.base = (time.monotonic_ns(), self.k)   # stalled: do not race after
-                self.counts['slips'] += 1
+            precise_sleep_until(self.clock.deadline_ns(self.k + 1))
+            self.clock.stalled(time.monotonic_ns())   # stalled: do not race after
         self._take_commands()
         self._step_and_publish(1)
         self._check_level()
 
     def _on_tick(self):
         """Advance on the node clock (use_sim_time with an external /clock)."""
-        if self.k == 0 and self.t0_ns == 0:
+        if self.k == 0 and self.clock.t0_ns == 0:
             # /clock had not started at construction: t_0 is its first reading.
-            self.t0_ns = self.get_clock().now().nanoseconds
+            self.clock.t0_ns = self.get_clock().now().nanoseconds
             return
         self._catch_up()
 
@@ -357,7 +334,7 @@ class SimNode(Node):
             # topics carry the newest state only.
             for i in range(steps):
                 self.plant.step(self.dt, self.load)
-                self.k += 1
+                self.clock.k += 1
                 if i < steps - 1:
                     self.plant.publish(*divmod(self._state_ns(self.k), 1_000_000_000),
                                        full=False)
@@ -482,16 +459,16 @@ class SimNode(Node):
         self._window = (now, k, substeps)
         loop = {'rate_nominal_hz': self.rate, 'rate_achieved_hz': steps / span,
                 'real_time_factor': steps * self.dt / span, 'sim_time_s': k * self.dt,
-                'overruns': self.counts['overruns'], 'slips': self.counts['slips'],
+                'overruns': self.clock.overruns, 'slips': self.clock.slips,
                 'max_lateness_ms': self._max_late_ns * 1e-6,
                 'substeps_per_step': (substeps - sub0) / steps if steps else 0.0,
                 'contact_events': int(events), 'unlocated_events': int(unlocated),
                 'resets': self.counts['resets'],
                 'published_joint_states': self.published_states}
         self._max_late_ns = 0
-        loop_level = diag.WARN if self.counts['slips'] else diag.OK
+        loop_level = diag.WARN if self.clock.slips else diag.OK
         loop_msg = (f'{loop["rate_achieved_hz"]:.1f} Hz, RTF {loop["real_time_factor"]:.3f}'
-                    + (f', {self.counts["slips"]} slips' if self.counts['slips'] else ''))
+                    + (f', {self.clock.slips} slips' if self.clock.slips else ''))
         gear_msg, gear = self.plant.gear_status(self.params.values)
         command = self._command_status()
         self._last_level = command.level
