@@ -16,6 +16,7 @@ from typing import Any, Dict, List
 
 import yaml
 
+from swg_actuator.control.drive import DRIVE_SCHEMA
 from swg_actuator.control.parameters import (
     CONTROLLER_PRESETS, CONTROLLER_SCHEMA, SETPOINT_SCHEMA)
 from swg_actuator.model.parameters import GEAR_SCHEMA, PRESETS, preset
@@ -69,6 +70,7 @@ def readme_tables() -> Dict[str, str]:
         'sim_runtime': SIM_NODE_SCHEMA.markdown_table(),
         'controller_runtime': CONTROLLER_NODE_SCHEMA.markdown_table(),
         'setpoint_runtime': SETPOINT_NODE_SCHEMA.markdown_table(),
+        'drive': DRIVE_SCHEMA.markdown_table(),
     }
 
 
