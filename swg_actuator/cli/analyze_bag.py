@@ -236,6 +236,10 @@ def lag_over_time(d, frequency, ratio, window_periods=DEFAULT_WINDOW_PERIODS,
                   step_periods=1.0, t_start=None, t_end=None):
     """Phase lags over sliding windows (the online analyzer's figure, offline).
 
+    Only the fundamental is fitted: over whole periods the harmonics are orthogonal to it,
+    so lag and gain are the same as with the harmonics in the model, at a fifth of the
+    cost (a 9-minute bag at 1 Hz: 540 windows).
+
     Parameters
     ----------
     d : LoopData
@@ -273,7 +277,7 @@ def lag_over_time(d, frequency, ratio, window_periods=DEFAULT_WINDOW_PERIODS,
         b_js = np.searchsorted(d.t_js, t_win, side='right')
         r = sine_figures(d.t_sp[a_sp:b_sp], d.sp[a_sp:b_sp], d.t_js[a_js:b_js],
                          d.theta_o[a_js:b_js], frequency, theta_m=d.theta_m[a_js:b_js],
-                         ratio=ratio)
+                         ratio=ratio, harmonics=1)
         if r is not None:
             out.append({'t': float(t_win), 'phase_lag_deg': r.phase_lag_deg,
                         'gear_lag_deg': r.gear_lag_deg,
