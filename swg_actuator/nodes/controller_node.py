@@ -18,9 +18,15 @@ nobody answered) gets the same command again without advancing the law.  With
 ``setpoint_source: internal`` the setpoint is evaluated from the ``setpoint.*``
 parameters at the answered state's time since the first state, so a lockstep run
 is a pure function of its parameters, bit for bit.
+
+Inputs are untrusted (:mod:`swg_actuator.control.input_checks`): joints are found by
+name only (a state or setpoint without ``input_joint``/``output_joint`` is refused,
+never read at index 0/1); undecodable, malformed and non-finite messages are refused;
+a setpoint outside ``[setpoint_min, setpoint_max]`` (rad) is clamped to the range, a
+velocity feed-forward beyond ``setpoint_max_velocity`` to that bound.  Each is counted
+by reason in ``/diagnostics`` (WARN while any arrive).
 """
 
-import math
 import threading
 import time
 
@@ -31,6 +37,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from swg_actuator.control import law
+from swg_actuator.control.input_checks import JointLookup, read_state, SetpointGuard
 from swg_actuator.control.parameters import (CONTROLLER_SCHEMA, gains_vector,
                                              SETPOINT_SCHEMA, setpoint_vector)
 from swg_actuator.control.signals import signal_value
@@ -38,8 +45,9 @@ from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import (CONTROLLER_NODE_SCHEMA,
                                                 CONTROLLER_SETPOINT_SCHEMA)
 from swg_actuator.nodes.polling import LoopThread, PolledSubscription
-from swg_actuator.nodes.raw_message import JointStateView, parse_joint_state, RawMessage
+from swg_actuator.nodes.raw_message import parse_joint_state, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
+from swg_actuator.schema import ParameterError
 from swg_actuator.nodes.runtime import run_node
 
 __all__ = ['ControllerNode', 'command_message', 'main']
@@ -59,11 +67,13 @@ def command_message(input_joint: str) -> RawMessage:
 class ControllerNode(Node):
     """ROS wiring around the cascaded controller law (see module docstring)."""
 
+    #: Every parameter it declares (also what ``--help`` lists).
+    SCHEMAS = (CONTROLLER_SCHEMA, CONTROLLER_NODE_SCHEMA, CONTROLLER_SETPOINT_SCHEMA)
+
     def __init__(self):
         super().__init__('controller_node')
-        self.params = SchemaParameters(
-            self, (CONTROLLER_SCHEMA, CONTROLLER_NODE_SCHEMA, CONTROLLER_SETPOINT_SCHEMA),
-            apply=self._apply)
+        self.params = SchemaParameters(self, self.SCHEMAS, check=self._check,
+                                       apply=self._apply)
         v = self.params.values
         self.input_joint, self.output_joint = v['input_joint'], v['output_joint']
         self.internal_setpoint = v['setpoint_source'] == 'internal'
@@ -78,9 +88,12 @@ class ControllerNode(Node):
         self.first_ns = None
         self.last = (None, 0.0)      # (stamp answered, command) for repeated states
         self.updates = 0
-        self.rejected_states = 0
         self.error = 0.0
-        self._index = ((), 0, 1)
+        self.state_lookup = JointLookup([self.input_joint, self.output_joint])
+        self.state_refusals = dict.fromkeys(SetpointGuard.REASONS, 0)
+        self.guard = SetpointGuard(self.output_joint, v['setpoint_min'], v['setpoint_max'],
+                                   v['setpoint_max_velocity'])
+        self._reported = (0, 0, 0)   # refusals/clamps at the last diagnostics
 
         self.cmd_raw = command_message(self.input_joint)
         self.cmd_pub = self.create_publisher(JointState, 'joint_commands', _QOS)
@@ -122,9 +135,21 @@ class ControllerNode(Node):
         sp = {n.split('.', 1)[1]: v[n] for n in CONTROLLER_SETPOINT_SCHEMA.names()}
         self.signal = setpoint_vector(SETPOINT_SCHEMA.validate(sp))
 
+    @staticmethod
+    def _check(changes, values):
+        merged = dict(values, **changes)
+        if not merged['setpoint_min'] < merged['setpoint_max']:
+            name = 'setpoint_min' if 'setpoint_min' in changes else 'setpoint_max'
+            raise ParameterError(f'{name} = {merged[name]!r} refused: need setpoint_min < '
+                                 f'setpoint_max (now {merged["setpoint_min"]!r} and '
+                                 f'{merged["setpoint_max"]!r} rad)')
+
     def _apply(self, changes):
+        v = self.params.values
         with self.lock:
             self._load_gains()
+            self.guard.set_bounds(v['setpoint_min'], v['setpoint_max'],
+                                  v['setpoint_max_velocity'])
         if 'rate' in changes and self.timer is not None:
             self.timer.timer_period_ns = int(1e9 * self.dt)
         if 'diagnostics_rate' in changes:
@@ -136,15 +161,13 @@ class ControllerNode(Node):
         if not self.states.wait(0.1):
             return
         self._take_setpoints()
-        queued = self.states.take_all()
-        if not self.answer_every_state:
-            # Behind (a burst of states): answer the newest, older ones are
-            # already history for the actuator.
-            queued = queued[-1:]
-        for msg, _ in queued:
-            s = self._parse_state(msg)
-            if s is not None:
-                self._answer(s)
+        # Every state is checked (so each refused one is counted), but when behind (a
+        # burst) only the newest valid one is answered: older ones are already history
+        # for the actuator.
+        valid = [s for s in map(self._parse_state, (m for m, _ in self.states.take_all()))
+                 if s is not None]
+        for s in (valid if self.answer_every_state else valid[-1:]):
+            self._answer(s)
 
     def _on_timer(self):
         self._take_setpoints()
@@ -158,38 +181,31 @@ class ControllerNode(Node):
             self._answer(s)
         # else: no command, so the actuator's own timeout takes it to zero torque
 
-    def _parse_state(self, msg: JointStateView):
+    @property
+    def rejected_states(self):
+        """Return the number of joint_states refused for any reason."""
+        return sum(self.state_refusals.values())
+
+    def _parse_state(self, msg):
         if msg is None:
-            self.rejected_states += 1   # undecodable
+            self.state_refusals['undecodable'] += 1
             return None
-        names = msg.name
-        if names != self._index[0]:
-            ii = names.index(self.input_joint) if self.input_joint in names else 0
-            io = names.index(self.output_joint) if self.output_joint in names else 1
-            self._index = (names, ii, io)
-        _, ii, io = self._index
-        try:
-            s = (msg.stamp_ns, msg.position[ii], msg.velocity[ii],
-                 msg.position[io], msg.velocity[io], time.monotonic_ns())
-        except IndexError:
-            self.rejected_states += 1
+        values, why = read_state(msg, self.state_lookup)
+        if values is None:
+            self.state_refusals[why] += 1
             return None
-        if not all(math.isfinite(x) for x in s[1:5]):
-            self.rejected_states += 1
-            return None
-        self.state = s
-        return s
+        self.state = (msg.stamp_ns, *values, time.monotonic_ns())
+        return self.state
 
     def _take_setpoints(self):
         for msg, _ in self.setpoints.take_all():
             if msg is None:
+                self.guard.refuse('undecodable')
                 continue
-            names = msg.name
-            i = names.index(self.output_joint) if self.output_joint in names else 0
-            if len(msg.position) <= i or not math.isfinite(msg.position[i]):
-                continue
-            w = msg.velocity[i] if len(msg.velocity) > i else 0.0
-            self.setpoint = (msg.position[i], w if math.isfinite(w) else 0.0)
+            with self.lock:
+                sp = self.guard.accept(msg)
+            if sp is not None:
+                self.setpoint = sp
 
     # -- control ------------------------------------------------------------------------
     def _answer(self, s):
@@ -202,7 +218,8 @@ class ControllerNode(Node):
             self.first_ns = stamp_ns
             self.hold = fb
         if self.internal_setpoint:
-            ref, ref_vel = signal_value(self.signal, (stamp_ns - self.first_ns) * 1e-9)
+            ref, ref_vel = self.guard.bound(
+                *signal_value(self.signal, (stamp_ns - self.first_ns) * 1e-9))
         elif self.setpoint is not None:
             ref, ref_vel = self.setpoint
         else:
@@ -222,13 +239,30 @@ class ControllerNode(Node):
     def _publish_diag(self):
         s = self.state
         age = float('inf') if s is None else (time.monotonic_ns() - s[5]) * 1e-9
+        counts = self.guard.counts
         values = {'updates': self.updates, 'state_age_s': age,
                   'motor_command_Nm': self.last[1], 'tracking_error_rad': self.error,
                   'integrator_Nm': float(self.law_state[law.C_I]),
                   'rejected_states': self.rejected_states,
-                  'setpoint_source': self.params.values['setpoint_source']}
+                  'setpoint_source': self.params.values['setpoint_source'],
+                  'accepted_setpoints': counts['accepted'],
+                  'rejected_setpoints': self.guard.refused,
+                  'clamped_setpoints': counts['clamped']}
+        values.update({f'rejected_states {k}': n for k, n in self.state_refusals.items() if n})
+        values.update({f'rejected_setpoints {k}': n for k, n in counts.items()
+                       if n and k in SetpointGuard.REASONS})
+        unknown = self.state_lookup.unknown + self.guard.lookup.unknown
+        if unknown:
+            values['unknown_joint_names'] = ', '.join(sorted(set(unknown)))
+        now = (self.rejected_states, self.guard.refused, counts['clamped'])
+        fresh = [n - m for n, m in zip(now, self._reported)]
+        self._reported = now
         if s is None or age > self.params.values['state_timeout']:
             level, msg = diag.WARN, 'no joint_states: not commanding'
+        elif any(fresh):
+            level, msg = diag.WARN, (
+                f'refused {fresh[0]} states, {fresh[1]} setpoints; clamped {fresh[2]} '
+                'setpoints since the last report')
         elif not self.internal_setpoint and self.setpoint is None:
             level, msg = diag.WARN, 'no setpoint yet: holding position'
         else:

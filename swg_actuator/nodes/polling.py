@@ -11,17 +11,24 @@ slow timers stay with the ordinary executor in the main thread.
 
 ``_rclpy.WaitSet`` and ``Subscription.handle.take_message`` are what rclpy's own
 executors call; they are internal API, stable from Humble to Jazzy.
+
+Supervision.  What arrives on a subscription is untrusted: whatever a decoder raises
+on it, the message is counted and returned as ``(None, info)``.  A loop that dies
+anyway (a bug) must not leave a node that looks healthy: :class:`LoopThread` logs
+one line, records the failure and shuts the node's context down, so the executor
+returns and :func:`~swg_actuator.nodes.runtime.run_node` exits with code 1.
 """
 
 import os
 import threading
 import time
 
+import rclpy
 from rclpy.callback_groups import CallbackGroup
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 __all__ = ['LoopThread', 'PolledSubscription', 'NeverScheduled', 'precise_sleep_until',
-           'reduce_timer_slack', 'set_realtime_priority']
+           'reduce_timer_slack', 'set_realtime_priority', 'loop_failures', 'describe_error']
 
 
 class _NeverScheduled(CallbackGroup):
@@ -64,29 +71,52 @@ class PolledSubscription:
         self.sub = node.create_subscription(msg_type, topic, lambda msg: None, qos,
                                             callback_group=_NeverScheduled())
         self._wait_set = None
+        #: Messages taken but not decodable (returned as ``(None, info)``).
+        self.undecodable = 0
+        #: One line on the last of them ('' if none).
+        self.last_error = ''
 
     def take(self):
         """Return ``(msg, info)`` of the next queued message, or None.
 
         ``info`` holds ``source_timestamp`` and ``received_timestamp`` (ns, system clock).
+        A message the decoder refuses, whatever it raises, is counted in
+        :attr:`undecodable` and returned as ``(None, info)``; so is a take that the
+        middleware itself fails (then ``source_timestamp`` is 0).
         """
-        with self.sub.handle:
-            item = self.sub.handle.take_message(self._type, self._decode is not None)
+        try:
+            with self.sub.handle:
+                item = self.sub.handle.take_message(self._type, self._decode is not None)
+        except Exception as exc:  # noqa: BLE001 - the wire must not end the loop
+            if not self._context.ok():
+                raise                       # shutting down: the caller's loop ends
+            self._refused(exc)
+            return None, {'source_timestamp': 0, 'received_timestamp': time.time_ns()}
         if item is None or self._decode is None:
             return item
         try:
             return self._decode(item[0]), item[1]
-        except ValueError:
+        except Exception as exc:  # noqa: BLE001 - any bytes may arrive: count, never die
+            self._refused(exc)
             return None, item[1]
 
+    def _refused(self, exc):
+        self.undecodable += 1
+        self.last_error = describe_error(exc)
+
     def take_all(self):
-        """Return every queued ``(msg, info)``, oldest first."""
+        """Return every queued ``(msg, info)``, oldest first.
+
+        A failed take by the middleware ends the batch (it could repeat forever).
+        """
         out = []
         while True:
             item = self.take()
             if item is None:
                 return out
             out.append(item)
+            if item[0] is None and item[1]['source_timestamp'] == 0:
+                return out
 
     def wait(self, timeout: float) -> bool:
         """Block up to ``timeout`` s until a message is queued; return True if one is."""
@@ -134,13 +164,44 @@ def precise_sleep_until(deadline_ns: int) -> int:
         time.sleep(remaining * 1e-9)
 
 
+def describe_error(exc: BaseException) -> str:
+    """Return one line: the exception, its message and where it was raised (file:line)."""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    where = ''
+    if tb is not None:
+        code = tb.tb_frame.f_code
+        where = f' at {os.path.basename(code.co_filename)}:{tb.tb_lineno} in {code.co_name}'
+    text = ' '.join(str(exc).split()) or '(no message)'
+    return f'{type(exc).__name__}: {text}{where}'
+
+
+_FAILURES = []            # (context, one line) of every loop that died, in order
+_FAILURES_LOCK = threading.Lock()
+
+
+def loop_failures(context=None):
+    """Return the one-line reasons of the loops that died (of ``context``'s nodes, or all)."""
+    with _FAILURES_LOCK:
+        return [why for ctx, why in _FAILURES if context is None or ctx is context]
+
+
+def _shutdown_context(node):
+    rclpy.try_shutdown(context=node.context)
+
+
 class LoopThread:
     """A node's real-time loop: ``once()`` is called until :meth:`stop` or shutdown.
 
     The thread takes 1 µs timer slack and, for ``priority`` > 0, SCHED_FIFO (a
     refusal is logged as a warning).  An exception from ``once()`` while the node
-    runs is logged and re-raised, so the loop never dies silently; one raised
-    because the context went away under a publish during shutdown ends it quietly.
+    runs ends the loop loudly: one error line is logged, the reason is kept in
+    :attr:`failure` and :func:`loop_failures`, and ``on_failure(node)`` is called,
+    by default shutting the node's context down so the executor returns and
+    ``run_node`` exits with code 1 (a node whose loop is dead must not keep
+    answering parameter services and look healthy).  An exception raised because
+    the context went away under a publish during shutdown ends it quietly.
 
     Parameters
     ----------
@@ -153,13 +214,19 @@ class LoopThread:
         Thread name.
     priority : int
         SCHED_FIFO priority, 0 to leave the scheduling alone.
+    on_failure : callable(node), optional
+        Called once from the loop thread after a failure (default: shut the
+        node's context down).
     """
 
-    def __init__(self, node, once, name, priority=0):
+    def __init__(self, node, once, name, priority=0, on_failure=None):
         self._node = node
         self._once = once
         self._priority = priority
+        self._on_failure = on_failure or _shutdown_context
         self.running = True
+        #: One line on the exception that ended the loop, or None.
+        self.failure = None
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self):
@@ -169,8 +236,12 @@ class LoopThread:
     def stop(self, timeout=2.0):
         """Ask the loop to end and wait up to ``timeout`` s for it."""
         self.running = False
-        if self._thread.is_alive():
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout)
+
+    def is_alive(self):
+        """Return True while the thread runs."""
+        return self._thread.is_alive()
 
     def _alive(self):
         return self.running and self._node.context.ok()
@@ -185,7 +256,15 @@ class LoopThread:
                 self._once()
             except Exception as exc:  # noqa: BLE001 - report, never die silently
                 if self._alive():
-                    self._node.get_logger().error(
-                        f'{self._thread.name} loop stopped: {exc!r}')
-                    raise
-                return   # shutting down: the context went away under a publish
+                    self._fail(exc)
+                return   # else shutting down: the context went away under a publish
+
+    def _fail(self, exc):
+        self.failure = f'{self._thread.name} loop died: {describe_error(exc)}'
+        with _FAILURES_LOCK:
+            _FAILURES.append((self._node.context, self.failure))
+        try:
+            self._node.get_logger().error(f'{self.failure}; shutting the node down')
+        except Exception:  # noqa: BLE001 - the logger may be gone at shutdown
+            pass
+        self._on_failure(self._node)

@@ -6,8 +6,15 @@ descriptor carries the description (with unit, symbol and allowed range) and a
 are checked by the schema (plus any cross-parameter rule of the node) in the on-set
 callback, which refuses with the schema's reason, and applied in the post-set
 callback, so a refused set changes nothing.
+
+Start-up overrides (``-p``, ``--params-file``) are checked before declaration: a value
+of the wrong type is refused in the schema's words (rclpy would raise its own
+exception and a traceback), and :func:`warn_unknown_overrides` names every override
+that matches no declared parameter, with the closest names, so a misspelt
+``gear.stifness`` is not silently ignored.
 """
 
+import difflib
 from typing import Any, Callable, Dict, Iterable, Mapping, Optional
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -17,7 +24,45 @@ from rclpy.parameter import Parameter
 
 from swg_actuator.schema import ParameterError, ParamSpec, Schema
 
-__all__ = ['descriptor', 'SchemaParameters']
+__all__ = ['descriptor', 'SchemaParameters', 'unknown_overrides', 'warn_unknown_overrides']
+
+#: Parameters rclpy itself declares or reads (never reported as unknown).
+_ROS_BUILTINS = ('use_sim_time', 'start_type_description_service')
+_ROS_BUILTIN_PREFIXES = ('qos_overrides.',)
+
+
+def unknown_overrides(node: Node):
+    """Return ``[(name, [closest declared names])]`` for overrides no parameter takes.
+
+    ``node._parameter_overrides`` holds what ``-p`` and ``--params-file`` gave this
+    node (rclpy has no public accessor); ROS's own parameters (``use_sim_time``,
+    ``qos_overrides.*``) are never unknown.
+    """
+    overrides = getattr(node, '_parameter_overrides', None)
+    if not isinstance(overrides, dict):
+        return []
+    declared = [p.name for p in node._parameters.values()] if hasattr(
+        node, '_parameters') else []
+    out = []
+    for name in overrides:
+        if (name in _ROS_BUILTINS or name.startswith(_ROS_BUILTIN_PREFIXES)
+                or node.has_parameter(name)):
+            continue
+        out.append((name, difflib.get_close_matches(name, declared, n=3, cutoff=0.6)))
+    return out
+
+
+def warn_unknown_overrides(node: Node) -> int:
+    """Log one warning per override no declared parameter takes; return their number.
+
+    Call once the node has declared everything (``run_node`` does, after construction).
+    """
+    unknown = unknown_overrides(node)
+    for name, close in unknown:
+        hint = f'; did you mean {", ".join(close)}?' if close else ''
+        node.get_logger().warn(f'{name} ignored: {node.get_name()} has no such '
+                               f'parameter{hint}')
+    return len(unknown)
 
 
 def descriptor(spec: ParamSpec) -> ParameterDescriptor:
@@ -40,6 +85,11 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     if spec.choices:
         d.additional_constraints = 'one of: ' + ', '.join(spec.choices)
     return d
+
+
+_ROS_TYPE = {'bool': Parameter.Type.BOOL, 'integer': Parameter.Type.INTEGER,
+             'double': Parameter.Type.DOUBLE, 'string': Parameter.Type.STRING,
+             'string_array': Parameter.Type.STRING_ARRAY}
 
 
 class SchemaParameters:
@@ -98,9 +148,15 @@ class SchemaParameters:
             return
         for name, spec in self._specs.items():
             p = overrides.get(name)
-            if (p is not None and spec.kind == 'double'
-                    and p.type_ == Parameter.Type.INTEGER):
-                overrides[name] = Parameter(name, Parameter.Type.DOUBLE, float(p.value))
+            if p is None:
+                continue
+            if p.type_ != _ROS_TYPE[spec.kind]:
+                # `-p gear.stiffness:=abc` is refused here in the schema's words (rclpy
+                # would raise InvalidParameterTypeException at declaration); a value that
+                # fits (`80` for a double) is converted to the declared type.
+                value = spec.validate(p.value)
+                overrides[name] = Parameter(name, _ROS_TYPE[spec.kind], list(value)
+                                            if spec.kind == 'string_array' else value)
 
     def _validated(self, changes: Mapping[str, Any], base: Mapping[str, Any]
                    ) -> Dict[str, Any]:

@@ -1,4 +1,4 @@
-"""Executor choice shared by the loop nodes.
+"""Executor choice and ``main()`` (start-up, signals, exit codes) shared by the nodes.
 
 ``rclpy.experimental.EventsExecutor`` would cost about a third of the CPU of
 ``SingleThreadedExecutor`` at 1 kHz, but in this Jazzy rclpy (7.1.6, PyPI wheels)
@@ -9,16 +9,23 @@ selects the EventsExecutor where it works (e.g. a newer rclpy).
 """
 
 import os
+import re
 import signal
+import sys
 
 import rclpy
-from rclpy.exceptions import InvalidParameterValueException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
+from swg_actuator.nodes.polling import describe_error, loop_failures
+from swg_actuator.nodes.ros_params import warn_unknown_overrides
 from swg_actuator.schema import ParameterError
 
-__all__ = ['make_executor', 'spin', 'run_node']
+__all__ = ['make_executor', 'spin', 'run_node', 'usage']
+
+RCLError = _rclpy.RCLError
 
 
 def make_executor():
@@ -51,42 +58,171 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
-def run_node(factory, name, args=None, own_signals=False) -> int:
+_SIGNALLED = []          # signals seen by _note (a stop asked before rclpy took over)
+
+
+def _note(signum, frame):
+    # Python-level handler while rclpy's own handler shuts the context down (it chains
+    # to this one): the default handler would raise KeyboardInterrupt at a random
+    # point, e.g. inside destroy_node, and the process would die with -2.
+    _SIGNALLED.append(signum)
+
+
+def _quiet_signals():
+    """Ignore SIGINT/SIGTERM from now on: the shutdown under way finishes.
+
+    SIG_IGN rather than a Python handler, because interpreter finalization resets
+    Python handlers to SIG_DFL, and a second Ctrl-C during the DDS teardown would
+    then kill the process (exit -2); an ignored signal stays ignored.  A stuck
+    shutdown is still ended by SIGKILL (``ros2 launch`` escalates to it).
+    """
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            signal.signal(sig, signal.SIG_IGN)
+        except ValueError:        # not the main thread (a test calling run_node)
+            return
+
+
+def _user_args(args):
+    argv = sys.argv[1:] if args is None else list(args)
+    return argv[:argv.index('--ros-args')] if '--ros-args' in argv else argv
+
+
+def _missing_params_file(args):
+    argv = sys.argv[1:] if args is None else list(args)
+    for flag, path in zip(argv, argv[1:]):
+        if flag == '--params-file' and not os.path.isfile(path):
+            return path
+    return None
+
+
+def usage(factory, name, schemas=None) -> str:
+    """Return the ``--help`` text: the executable, what it does, its parameters.
+
+    ``schemas`` defaults to ``factory.SCHEMAS`` (the schemas the node declares).
+    """
+    doc = (sys.modules.get(factory.__module__).__doc__ or '') if factory.__module__ else ''
+    summary = doc.strip().splitlines()[0] if doc.strip() else f'{name}: a swg_actuator node.'
+    lines = [f'usage: ros2 run swg_actuator {name} [-h] '
+             '[--ros-args [-p NAME:=VALUE]... [--params-file FILE]]', '', summary, '']
+    schemas = getattr(factory, 'SCHEMAS', ()) if schemas is None else schemas
+    specs = [spec for schema in schemas for spec in schema]
+    if not specs:
+        lines.append('Parameters: `ros2 param describe` on the running node lists them.')
+        return '\n'.join(lines)
+    lines.append('Parameters (-p NAME:=VALUE or --params-file; SI units, radians):')
+    width = max(len(spec.name) for spec in specs)
+    for spec in specs:
+        default = f'{spec.default:g}' if spec.kind == 'double' else str(spec.default)
+        unit = f' {spec.unit}' if spec.unit not in ('', '1') else ''
+        fixed = ', read-only' if spec.read_only else ''
+        lines.append(f'  {spec.name:<{width}}  {default}{unit} ({spec.kind}, '
+                     f'{spec.range_text()}{fixed}): {spec.description}')
+    return '\n'.join(lines)
+
+
+def _one_line(exc) -> str:
+    # rcl appends ", at /path/file.c:NN" for every level of its call chain.
+    text = re.sub(r',? at /\S+:\d+', '', ' '.join(str(exc).split()))
+    return text.replace('failed to initialize rcl: ', '').strip()
+
+
+def run_node(factory, name, args=None, own_signals=False, schemas=None) -> int:
     """Init rclpy, build the node, spin until SIGINT/SIGTERM, clean up; return the exit code.
 
     The ``main()`` of every loop node (as in the ROS 2 demos).  The node's optional
-    ``start()`` runs before spinning and ``stop()`` before it is destroyed.  Refused
-    start-up parameters (a bad params file) end the node with exit code 2 and the
-    reason, rather than running on defaults.
+    ``start()`` runs before spinning and ``stop()`` before it is destroyed.
+
+    Exit codes, each failure reported in one line on stderr and never a traceback:
+
+    * 0 after SIGINT/SIGTERM, however it lands (a second signal during the clean-up
+      is ignored, so ``stop()`` and ``destroy_node`` finish);
+    * 0 after ``-h``/``--help`` (before ``--ros-args``), which prints :func:`usage`
+      and starts nothing;
+    * 2 for refused start-up arguments: a parameter of the wrong type or out of
+      range (``-p gear.stiffness:=abc``), a missing or unparsable params file;
+    * 1 when a loop thread died (:class:`~swg_actuator.nodes.polling.LoopThread`
+      shuts the context down) or a callback raised.
 
     With ``own_signals`` SIGINT/SIGTERM raise KeyboardInterrupt instead of rclpy
     shutting the context down from its handler, so the publishers are still valid in
     ``stop()`` (sim_node waits there for readers to acknowledge its last states).
     """
-    if own_signals:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-        signal.signal(signal.SIGINT, _interrupt)
-        signal.signal(signal.SIGTERM, _interrupt)
-    else:
-        rclpy.init(args=args)
+    if any(a in ('-h', '--help') for a in _user_args(args)):
+        print(usage(factory, name, schemas), flush=True)
+        return 0
+    missing = _missing_params_file(args)
+    if missing is not None:
+        # Checked here: rcl would log its own error line and then fail init.
+        print(f'{name}: refused start-up arguments: --params-file {missing!r}: no such file',
+              file=sys.stderr, flush=True)
+        return 2
+    try:
+        if own_signals:
+            signal.signal(signal.SIGINT, _interrupt)
+            signal.signal(signal.SIGTERM, _interrupt)
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        else:
+            signal.signal(signal.SIGINT, _note)
+            signal.signal(signal.SIGTERM, _note)
+            rclpy.init(args=args)
+            if _SIGNALLED:         # asked to stop before rclpy's handler was installed
+                rclpy.try_shutdown()
+                return 0
+    except KeyboardInterrupt:
+        rclpy.try_shutdown()
+        return 0
+    except RCLError as exc:
+        print(f'{name}: refused start-up arguments: {_one_line(exc)}', file=sys.stderr,
+              flush=True)
+        return 2
     node = None
     code = 0
     try:
+        # Made first: a signal landing in Executor.__init__ leaves a half-built object
+        # whose __del__ prints a traceback.
+        executor = make_executor()
         node = factory()
+        warn_unknown_overrides(node)
         if hasattr(node, 'start'):
             node.start()
-        executor = make_executor()
         executor.add_node(node)
         spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (ParameterError, InvalidParameterValueException) as exc:
-        print(f'{name}: refused start-up parameters: {exc}', flush=True)
+    except (ParameterError, InvalidParameterValueException,
+            InvalidParameterTypeException) as exc:
+        print(f'{name}: refused start-up parameters: {_one_line(exc)}', file=sys.stderr,
+              flush=True)
         code = 2
+    except Exception as exc:  # noqa: BLE001 - one line and exit 1, not a traceback
+        if rclpy.ok():          # else a signal shut the context down under start-up
+            print(f'{name}: stopped: {describe_error(exc)}', file=sys.stderr, flush=True)
+            code = 1
     finally:
-        if node is not None:
-            if hasattr(node, 'stop'):
-                node.stop()
-            node.destroy_node()
+        _quiet_signals()
+        code = _clean_up(node, name, code)
+    return code
+
+
+def _clean_up(node, name, code) -> int:
+    failures = loop_failures(node.context if node is not None else None)
+    if failures and code == 0:
+        print(f'{name}: {failures[0]}', file=sys.stderr, flush=True)
+        code = 1
+    if node is not None:
+        for step in ('stop', 'destroy_node'):
+            if not hasattr(node, step):
+                continue
+            try:
+                getattr(node, step)()
+            except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - finish quietly
+                if rclpy.ok() and not isinstance(exc, KeyboardInterrupt):
+                    print(f'{name}: {step}: {describe_error(exc)}', file=sys.stderr,
+                          flush=True)
+    try:
         rclpy.try_shutdown()
+    except (Exception, KeyboardInterrupt):  # noqa: BLE001 - already down
+        pass
+    _quiet_signals()           # again: rclpy's shutdown restores the handlers it replaced
     return code

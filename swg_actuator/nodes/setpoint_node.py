@@ -51,10 +51,12 @@ def setpoint_message(output_joint: str) -> RawMessage:
 class SetpointNode(Node):
     """ROS wiring around the setpoint waveforms (see module docstring)."""
 
+    #: Every parameter it declares (also what ``--help`` lists).
+    SCHEMAS = (SETPOINT_SCHEMA, SETPOINT_NODE_SCHEMA)
+
     def __init__(self):
         super().__init__('setpoint_node')
-        self.params = SchemaParameters(self, (SETPOINT_SCHEMA, SETPOINT_NODE_SCHEMA),
-                                       apply=self._apply)
+        self.params = SchemaParameters(self, self.SCHEMAS, apply=self._apply)
         v = self.params.values
         self.signal = setpoint_vector(self.params.subset(SETPOINT_SCHEMA))
         self.sim_time = self.get_parameter('use_sim_time').value
