@@ -286,3 +286,28 @@ def test_stalls_resynchronise_the_stamps_to_the_clock(probe, tmp_path):
     assert gaps >= 5, f'{gaps} slips seen, expected one per stall'
     late = sorted((src - st) * 1e-6 for st, src in states[-1000:])
     assert late[len(late) // 2] < 0.6, f'median lateness {late[len(late) // 2]:.3f} ms'
+
+
+def test_a_slip_warns_for_a_while_then_the_loop_is_ok_again(probe, tmp_path):
+    """One stall (a slip) makes ``sim_node: loop`` WARN; it does not stay WARN for ever."""
+    # A 0.3 s catch-up bound and a 0.6 s stall: only the stall slips, not a loaded machine.
+    node = NodeProcess('sim_node', ['-r', '__ns:=/slip', '-p', 'diagnostics_rate:=10.0',
+                                    '-p', 'max_catch_up:=0.3'], log_dir=tmp_path)
+    loops = probe.collect(DiagnosticArray, '/diagnostics', lambda m: [
+        (level_of(st), st.message, time.monotonic()) for st in m.status
+        if st.name == 'sim_node: loop'])
+    try:
+        probe.wait_publishers('/slip/joint_states')
+        probe.spin_until(lambda: any(x for x in loops), 20.0, 'loop diagnostics')
+        node.proc.send_signal(signal.SIGSTOP)
+        time.sleep(0.6)
+        node.proc.send_signal(signal.SIGCONT)
+        flat = lambda: [x for arr in loops for x in arr]   # noqa: E731
+        probe.spin_until(lambda: any(lv == 1 and 'slip' in msg for lv, msg, _ in flat()),
+                         10.0, 'WARN after the slip')
+        warned = next(t for lv, msg, t in flat() if lv == 1)
+        probe.spin_until(lambda: any(lv == 0 and t > warned for lv, _, t in flat()), 20.0,
+                         'OK again after the slip')
+        assert any('slips (last' in msg for lv, msg, t in flat() if lv == 0 and t > warned)
+    finally:
+        node.stop()

@@ -70,6 +70,8 @@ __all__ = ['SimNode', 'main']
 _QOS = COMMAND_QOS
 
 
+#: How long /diagnostics report the loop WARN after a slip (s).
+_SLIP_WARN_S = 5.0
 #: How long stop() waits for reliable readers to acknowledge the last states (s).
 _ACK_TIMEOUT_S = 4.0
 
@@ -130,6 +132,7 @@ class SimNode(Node):
         self._window = (time.monotonic(), 0, 0.0)   # wall, k, substeps at window start
         self._max_late_ns = 0
         self._last_level = None
+        self._slips_seen = (0, -math.inf)   # slip count at the last report, when it grew
 
         self.commands = self.plant.commands
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
@@ -231,8 +234,9 @@ class SimNode(Node):
                 else:
                     self.sim.set_parameters(joint, group)
         if groups:
+            # Throttled: a storm of sets must not turn into a storm of log lines.
             self.get_logger().info('physics parameters changed: ' + ', '.join(
-                f'{n}={x}' for n, x in changes.items()))
+                f'{n}={x}' for n, x in changes.items()), throttle_duration_sec=1.0)
         self._apply_runtime(self.params.values)
         if 'time_scale' in changes:
             self.clock.rebase(time.monotonic_ns())   # keep simulated time continuous
@@ -466,9 +470,15 @@ class SimNode(Node):
                 'resets': self.counts['resets'],
                 'published_joint_states': self.published_states}
         self._max_late_ns = 0
-        loop_level = diag.WARN if self.clock.slips else diag.OK
+        # A slip is a fault of the moment (a stall, a start-up on a busy machine): WARN
+        # while one is recent, and the count stays in the values.
+        if self.clock.slips > self._slips_seen[0]:
+            self._slips_seen = (self.clock.slips, now)
+        since = now - self._slips_seen[1]
+        loop_level = diag.WARN if since < _SLIP_WARN_S else diag.OK
         loop_msg = (f'{loop["rate_achieved_hz"]:.1f} Hz, RTF {loop["real_time_factor"]:.3f}'
-                    + (f', {self.clock.slips} slips' if self.clock.slips else ''))
+                    + (f', {self.clock.slips} slips (last {since:.1f} s ago)'
+                       if self.clock.slips else ''))
         gear_msg, gear = self.plant.gear_status(self.params.values)
         command = self._command_status()
         self._last_level = command.level
