@@ -20,7 +20,8 @@ owns the simulator, its command subscription, its state publishers and its part 
                                joint, through each joint's servo drive
 
 The robot topics are volatile (as joint_state_broadcaster's), so ``ros2 topic echo
---once`` prints the current state; the single-gear state topics keep 5 s of history
+--once`` prints the current state, and deep enough that a reliable recorder that
+stalls for a moment loses nothing; the single-gear state topics keep 5 s of history
 for a recorder that joins late (transient local).
 """
 
@@ -48,8 +49,12 @@ COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: that discovers sim_node a moment after it started still gets every state.
 GEAR_STATE_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Robot state topics: joint_state_broadcaster's profile (reliable, volatile, 10).
-ROBOT_STATE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: Robot state topics: volatile, like joint_state_broadcaster's (a late subscriber, e.g.
+#: ``ros2 topic echo --once``, gets the current state, no history), reliable, and 1000
+#: deep (1 s at 1 kHz) rather than its 10: a reliable writer drops samples a reader has
+#: not acknowledged once they leave its history, and a recorder on a loaded machine
+#: stalls for tens of milliseconds.  Keep-last never blocks the writer.
+ROBOT_STATE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def _joint_state_raw(names):
