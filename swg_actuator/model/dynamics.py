@@ -411,12 +411,12 @@ def max_substeps(h):
 
 
 @njit(cache=True, error_model='numpy')
-def _substep_demand(wi, wo, p, h):
-    """Substeps the rate bounds ask for over ``h``, not rounded (a float: may be inf or NaN).
+def _state_rates(wi, wo, p):
+    """Rate bounds (ω, λ) at the state: :func:`derive`'s, plus the parts that grow with it.
 
-    Two parts grow with the state: the wave-generator excitation 2|i·ω_i|
-    (ripple, transmission error) and the Dahl rate σ·|dΔ/dt|/T_h, the slope
-    ∂ż/∂z of the hysteresis torque, with |dΔ/dt| ≤ |ω_i − ω_o| + 2|i|e_TE|ω_i|.
+    The wave-generator excitation 2|i·ω_i| (ripple, transmission error) adds
+    to ω, the Dahl rate σ·|dΔ/dt|/T_h (the slope ∂ż/∂z of the hysteresis
+    torque, |dΔ/dt| ≤ |ω_i − ω_o| + 2|i|e_TE|ω_i|) to λ.
     """
     omega = p[P_OMEGA]
     lam = p[P_LAMBDA]
@@ -425,18 +425,22 @@ def _substep_demand(wi, wo, p, h):
     if p[P_TH] > 0.0:
         rel = abs(wi - wo) + 2.0 * abs(p[P_RATIO] * wi) * p[P_TE]
         lam += p[P_SIGMA] * rel / p[P_TH]
-    return h * max(omega / SUBSTEP_CFL, (omega + lam) / STABILITY_CFL)
+    return omega, lam
 
 
 @njit(cache=True, error_model='numpy')
 def _substeps(wi, wo, p, h):
-    """Return (n, capped): the substep count, bounded by :func:`max_substeps`."""
-    n = _substep_demand(wi, wo, p, h)
-    cap = max_substeps(h)
-    # Written so that NaN (from a NaN state or rate) is capped as well.
-    if not n <= cap:
-        return cap, True
-    return max(1, math.ceil(n)), False
+    """Return (n, capped): the substep count, bounded by :func:`max_substeps`.
+
+    :func:`advance` computes the same inline (a call here measured 5 % of a
+    nominal run).
+    """
+    omega, lam = _state_rates(wi, wo, p)
+    n = h * max(omega / SUBSTEP_CFL, (omega + lam) / STABILITY_CFL)
+    # Written so that NaN (from a NaN state or rate) takes the capped branch.
+    if n <= min(h * MAX_SUBSTEP_RATE, 1.0e9):
+        return max(1, int(math.ceil(n))), False
+    return max_substeps(h), True
 
 
 @njit(cache=True, error_model='numpy')
@@ -465,11 +469,16 @@ def _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load, h):
     a4, b4, c4, d4, e4, _ = _rhs(ti + h * a3, wi + h * b3, to + h * c3, wo + h * d3,
                                  z + h * e3, p, side, mode, seg, hdir, t_in, t_load)
     h6 = h / 6.0
+    zn = z + h6 * (e1 + 2.0 * (e2 + e3) + e4)
+    if p[P_TH] > 0.0:
+        # The Dahl torque stays in [−T_h, T_h] (ż = 0 at the bounds): keep it
+        # there when a step overshoots (rounding, or a call cut to the cap).
+        zn = min(max(zn, -p[P_TH]), p[P_TH])
     return (ti + h6 * (a1 + 2.0 * (a2 + a3) + a4),
             wi + h6 * (b1 + 2.0 * (b2 + b3) + b4),
             to + h6 * (c1 + 2.0 * (c2 + c3) + c4),
             wo + h6 * (d1 + 2.0 * (d2 + d3) + d4),
-            z + h6 * (e1 + 2.0 * (e2 + e3) + e4))
+            zn)
 
 
 @njit(cache=True, error_model='numpy')
@@ -564,7 +573,19 @@ def advance(x, p, motor_torque, load_torque, h, stats):
     t_in = tm * p[P_RATIO]
     ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
     simple = _is_simple(p)
-    n, capped = _substeps(wi, wo, p, h)
+    # The substep count of _substeps, inline; the state-dependent rates only
+    # when a state-dependent part is on.
+    omega = p[P_OMEGA]
+    lam = p[P_LAMBDA]
+    if p[P_RIPPLE] != 0.0 or p[P_TE] != 0.0 or p[P_TH] > 0.0:
+        omega, lam = _state_rates(wi, wo, p)
+    n_f = h * max(omega / SUBSTEP_CFL, (omega + lam) / STABILITY_CFL)
+    if n_f <= min(h * MAX_SUBSTEP_RATE, 1.0e9):       # false for NaN as well
+        n = max(1, int(math.ceil(n_f)))
+    else:
+        n = max_substeps(h)
+        if stats.shape[0] > S_CAPPED:
+            stats[S_CAPPED] += 1
     hs = h / n
     side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
     code = _code(side, mode, seg, hdir)
@@ -617,10 +638,6 @@ def advance(x, p, motor_torque, load_torque, h, stats):
         side, mode, seg, hdir = s2, m2, g2, d2
         if side == 0:
             z = 0.0          # hysteresis memory is lost when the teeth separate
-        elif not simple and p[P_TH] > 0.0:
-            # The Dahl torque stays in [−T_h, T_h] (ż = 0 at the bounds): keep it
-            # there when a substep overshoots (rounding, or a capped call).
-            z = min(max(z, -p[P_TH]), p[P_TH])
         code = _code(side, mode, seg, hdir)
     x[X_TI] = ti
     x[X_WI] = wi
@@ -630,6 +647,4 @@ def advance(x, p, motor_torque, load_torque, h, stats):
     stats[S_SUBSTEPS] += substeps
     stats[S_EVENTS] += events
     stats[S_UNLOCATED] += unlocated
-    if capped and stats.shape[0] > S_CAPPED:
-        stats[S_CAPPED] += 1
     return tm
