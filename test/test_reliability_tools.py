@@ -546,3 +546,11 @@ def test_reader_skips_a_damaged_chunk_and_leaves_the_file_untouched(tmp_path):
     assert n < 8000 and len(r.damaged_chunks) == 1
     assert (bag / 'b_0.mcap').read_bytes() == before
     shutil.rmtree(bag)
+
+
+def test_a_nan_gear_ratio_in_the_bag_is_not_used(tmp_path, capsys):
+    events = [(0.0, '/sim_node', [('gear.ratio', float('nan'))], [])]
+    bag = write_bag(tmp_path / 'b', duration=5.0, events=events)
+    rc, out, err = run_cli(capsys, bag)
+    assert rc == 0, err
+    assert 'gear ratio unknown' in out and 'across-gear lag θ_m/i→θ_o     —' in out

@@ -190,7 +190,7 @@ def read_loop(reader, setpoint_topic, state_topic, output_joint='output_joint',
                                 r = float(kv.value)
                             except ValueError:
                                 continue
-                            if math.isfinite(r) and r != 0:
+                            if _usable_ratio(r):
                                 ratios.append(r)
     if sp_name is None or js_name is None:
         return None, decoded
@@ -464,14 +464,19 @@ def _json_safe(v):
     return v
 
 
+def _usable_ratio(v):
+    """Tell whether a recorded ratio is usable: inside gear.ratio's range (NaN is not)."""
+    return (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+            and 1.0 <= abs(v) <= 1000.0)
+
+
 def _gear_ratio(args, d, changes_t, t_end):
     """Ratio for a segment ending at ``t_end`` and where it came from."""
     if args.ratio is not None:
         return args.ratio, '--ratio'
     best = None
     for t, c in changes_t:
-        if c.name == 'gear.ratio' and c.kind != 'deleted' and isinstance(
-                c.value, (int, float)) and c.value:
+        if c.name == 'gear.ratio' and c.kind != 'deleted' and _usable_ratio(c.value):
             if best is None or t < t_end:
                 best = c
     if best is not None:
