@@ -150,11 +150,12 @@ class SchemaParameters:
             p = overrides.get(name)
             if p is None:
                 continue
+            # `-p gear.stiffness:=abc` or an out-of-range value is refused here in the
+            # schema's words (rclpy would raise its own exception at declaration, with
+            # the descriptor's range only); a value that fits (`80` for a double) is
+            # converted to the declared type.
+            value = spec.validate(p.value)
             if p.type_ != _ROS_TYPE[spec.kind]:
-                # `-p gear.stiffness:=abc` is refused here in the schema's words (rclpy
-                # would raise InvalidParameterTypeException at declaration); a value that
-                # fits (`80` for a double) is converted to the declared type.
-                value = spec.validate(p.value)
                 overrides[name] = Parameter(name, _ROS_TYPE[spec.kind], list(value)
                                             if spec.kind == 'string_array' else value)
 

@@ -1,0 +1,206 @@
+"""Nodes start and stop cleanly; a dead loop never leaves a node that looks healthy.
+
+Issue 9 (nodes part): a loop thread that dies ends its process with exit code 1 and
+one line; refused start-up arguments end it with exit code 2 and one line; SIGINT and
+SIGTERM, once or twice, end it with 0 and no traceback; ``--help`` prints the
+parameters and starts nothing; a misspelt parameter name is warned about with the
+closest name.  Nodes run as real processes (ros_harness), except the LoopThread unit
+test, which runs in-process on its own context.
+"""
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+import rclpy
+from rclpy.context import Context
+from ros_harness import child_env, DOMAIN_ID, NodeProcess, Probe
+
+from swg_actuator.nodes.polling import LoopThread, loop_failures
+
+
+def test_loop_thread_that_raises_shuts_its_context_down():
+    context = Context()
+    rclpy.init(context=context, domain_id=DOMAIN_ID)
+    node = rclpy.create_node('loop_failure_probe', context=context)
+    passes = []
+
+    def once():
+        passes.append(1)
+        if len(passes) == 3:
+            raise RuntimeError('boom in pass 3')
+        time.sleep(0.001)
+    loop = LoopThread(node, once, 'unit_loop')
+    try:
+        loop.start()
+        deadline = time.monotonic() + 10.0
+        while loop.is_alive() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert not loop.is_alive()
+        assert len(passes) == 3                      # no pass after the failure
+        assert not context.ok()                      # the executor would return now
+        assert loop.failure.startswith('unit_loop loop died: RuntimeError: boom in pass 3 at ')
+        assert 'test_reliability_nodes.py' in loop.failure and '\n' not in loop.failure
+        assert loop_failures(context) == [loop.failure]
+    finally:
+        loop.stop()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_loop_thread_stopped_or_shut_down_is_no_failure():
+    context = Context()
+    rclpy.init(context=context, domain_id=DOMAIN_ID)
+    node = rclpy.create_node('loop_stop_probe', context=context)
+    stopped = threading.Event()
+
+    def once():
+        if not context.ok():
+            raise RuntimeError('context gone under a publish')   # as at shutdown
+        time.sleep(0.001)
+    loop = LoopThread(node, once, 'quiet_loop', on_failure=lambda n: stopped.set())
+    loop.start()
+    rclpy.try_shutdown(context=context)
+    loop.stop()
+    node.destroy_node()
+    assert not loop.is_alive() and loop.failure is None and not stopped.is_set()
+    assert loop_failures(context) == []
+
+
+# A node whose loop raises after a few passes, run by run_node in a real process.
+_DYING_NODE = '''
+import time
+from rclpy.node import Node
+from swg_actuator.nodes.polling import LoopThread
+from swg_actuator.nodes.runtime import run_node
+
+class Dying(Node):
+    def __init__(self):
+        super().__init__('dying_node')
+        self.n = 0
+        self.create_timer(0.5, lambda: None)       # an executor with work, as every node
+    def start(self):
+        self.loop = LoopThread(self, self.once, 'dying')
+        self.loop.start()
+    def once(self):
+        self.n += 1
+        time.sleep(0.01)
+        if self.n == 20:
+            {}[self.n]                              # a KeyError in the loop: a bug
+    def stop(self):
+        self.loop.stop()
+
+raise SystemExit(run_node(Dying, 'dying_node'))
+'''
+
+
+def test_process_whose_loop_dies_exits_1_with_one_line():
+    proc = subprocess.run([sys.executable, '-c', _DYING_NODE], env=child_env(),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert 'Traceback' not in proc.stdout + proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith('dying_node:')]
+    assert lines == ['dying_node: dying loop died: KeyError: 20 at <string>:19 in once'], \
+        proc.stderr
+
+
+def _run(module, *args, timeout=60):
+    return subprocess.run([sys.executable, '-m', f'swg_actuator.nodes.{module}', *args],
+                          env=child_env(), capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.mark.parametrize('args, words', [
+    (['--ros-args', '-p', 'position.kp:=abc'],
+     "position.kp = 'abc' refused: must be a number (double), allowed [0, 10000] 1/s"),
+    (['--ros-args', '-p', 'rate:=-5.0'], 'rate = -5.0 refused: is out of range'),
+    (['--ros-args', '--params-file', '/nonexistent/controller.yaml'],
+     "--params-file '/nonexistent/controller.yaml': no such file"),
+])
+def test_refused_start_up_arguments_exit_2_in_one_line(args, words):
+    proc = _run('controller_node', *args)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    out = proc.stdout + proc.stderr
+    assert 'Traceback' not in out
+    ours = [ln for ln in out.splitlines() if ln.startswith('controller_node:')]
+    assert len(ours) == 1 and words in ours[0], out
+
+
+def test_unparsable_params_file_exits_2(tmp_path):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('controller_node:\n  ros__parameters: [\n')
+    proc = _run('setpoint_node', '--ros-args', '--params-file', str(bad))
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 2 and 'Traceback' not in out, out
+    assert "setpoint_node: refused start-up arguments: Couldn't parse params file" in out
+
+
+@pytest.mark.parametrize('module, expect', [
+    ('controller_node', ('setpoint_max', '1010 rad', 'position.kp', '20 1/s', 'read-only')),
+    ('setpoint_node', ('waveform', 'amplitude', '0.05 rad', 'frequency', 'Hz')),
+])
+@pytest.mark.parametrize('flag', ['--help', '-h'])
+def test_help_prints_parameters_and_starts_nothing(module, expect, flag):
+    t0 = time.monotonic()
+    proc = _run(module, flag, timeout=30)
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert out.startswith(f'usage: ros2 run swg_actuator {module}'), out
+    assert f'{module}: ' in out.splitlines()[2]          # what it does, from its docstring
+    for word in expect:
+        assert word in out, word
+    # Nothing started: no rclpy log line (the nodes log their configuration at start).
+    assert '[INFO]' not in proc.stdout + proc.stderr
+    assert time.monotonic() - t0 < 30.0
+
+
+@pytest.mark.parametrize('module', ['controller_node', 'setpoint_node'])
+@pytest.mark.parametrize('signals', [('SIGINT',), ('SIGTERM',), ('SIGINT', 'SIGINT'),
+                                     ('SIGTERM', 'SIGINT')])
+def test_sigint_and_sigterm_exit_0_without_traceback(module, signals, tmp_path):
+    probe = Probe(f'signal_probe_{module}')
+    try:
+        for attempt in range(2):
+            node = NodeProcess(module, [], log_dir=tmp_path, name=f'{module}-{attempt}')
+            topic = '/joint_commands' if module == 'controller_node' else '/setpoint'
+            probe.wait_publishers(topic, 1, timeout=30.0)
+            for k, sig in enumerate(signals):
+                node.proc.send_signal(getattr(signal, sig))
+                time.sleep(0.002 * attempt)             # back to back, or 2 ms apart
+            code = node.stop(timeout=20.0)
+            log = node.log()
+            assert code == 0, log
+            assert 'Traceback' not in log and 'KeyboardInterrupt' not in log, log
+            probe.spin_until(lambda: probe.node.count_publishers(topic) == 0, 20.0,
+                             'the node gone from the graph')
+    finally:
+        probe.close()
+
+
+def test_misspelt_parameter_names_are_warned_with_the_closest(tmp_path):
+    params = tmp_path / 'controller.yaml'
+    params.write_text('controller_node:\n  ros__parameters:\n'
+                      '    position:\n      kpp: 5.0\n    setpoint_max: 1.0\n')
+    probe = Probe('misspelt_probe')
+    node = NodeProcess('controller_node', ['--params-file', str(params),
+                                           '-p', 'setpont_min:=-1.0',
+                                           '-p', 'use_sim_time:=false',
+                                           '-p', 'qos_overrides./setpoint.subscription.depth:=5',
+                                           '-p', 'zzzz:=1'], log_dir=tmp_path)
+    try:
+        probe.wait_publishers('/joint_commands', 1, timeout=30.0)
+        probe.spin_until(lambda: 'zzzz ignored' in node.log(), 20.0, 'the warnings')
+    finally:
+        assert node.stop() == 0
+        probe.close()
+    log = node.log()
+    assert 'position.kpp ignored: controller_node has no such parameter; did you mean ' \
+           'position.kp' in log
+    assert 'setpont_min ignored: controller_node has no such parameter; did you mean ' \
+           'setpoint_min' in log
+    assert 'zzzz ignored: controller_node has no such parameter\n' in log + '\n' or \
+        'zzzz ignored: controller_node has no such parameter' in log
+    assert 'use_sim_time ignored' not in log and 'qos_overrides' not in log
+    assert 'setpoint_max ignored' not in log
