@@ -44,7 +44,9 @@ rates: the oscillatory ω (mesh mode √(2K·(1/J_i + 1/J_o)), drag springs,
 stiffness-ripple frequency) and the real λ (damping, friction slopes):
 h_sub ≤ min(SUBSTEP_CFL/ω, STABILITY_CFL/(ω + λ)).  That resolves the stiff
 mesh mode of any parameter set, at the cost of substeps only where the
-physics is fast.
+physics is fast.  The work is bounded: at most ⌈h·MAX_SUBSTEP_RATE⌉ substeps
+per call (:func:`max_substeps`); sets that need more are refused before they
+run (:func:`swg_actuator.model.parameters.check_steppable`).
 """
 
 import math
