@@ -67,11 +67,14 @@ def _joint_state_raw(names):
 class GearPlant:
     """One gear driven by motor-torque commands: the single-gear layout (module docstring)."""
 
+    #: What the plant does without commands (for logs and /diagnostics).
+    safe_state = 'motor torque 0'
+
     def __init__(self, node, values, runtime):
         self.sim = GearSimulator(values)
         self.input_joint = runtime['input_joint']
         output_joint = runtime['output_joint']
-        self.max_command = runtime['max_motor_command']
+        self.configure(runtime)
         self.command = 0.0
         self.state_pub = node.create_publisher(JointState, 'joint_states', GEAR_STATE_QOS)
         self.gear_pub = node.create_publisher(WrenchStamped, 'gear_torque', GEAR_STATE_QOS)
@@ -95,6 +98,18 @@ class GearPlant:
         # periods, which would otherwise all be overruns.
         GearSimulator(self.sim.values).step(0.0, 0.0, 1e-3)
         self.sim.deflection()
+
+    def configure(self, runtime) -> None:
+        """Take the live runtime values (command bound)."""
+        self.max_command = runtime['max_motor_command']
+
+    def problems(self) -> bool:
+        """Return True if the commands show a fault beyond their age (never, one gear)."""
+        return False
+
+    def problem_text(self) -> str:
+        """Return what :meth:`problems` found, for the diagnostics message."""
+        return ''
 
     def describe(self) -> str:
         """Return the start-up log line's description of the plant."""
@@ -176,6 +191,9 @@ class RobotPlant:
         sim_node's runtime values (topics, command bounds).
     """
 
+    #: What the plant does without commands: the drives hold, as real drives do.
+    safe_state = 'torque and velocity commands 0, positions held'
+
     def __init__(self, node, spec, runtime):
         self.spec = spec
         self.sim = RobotSimulator(spec)
@@ -185,9 +203,8 @@ class RobotPlant:
         commands_topic = runtime['joint_commands_topic'] or hw.get('joint_commands_topic',
                                                                    '/robot_joint_commands')
         self.topics = (states_topic, commands_topic)
-        self.router = CommandRouter(spec, {'position': runtime['max_position_command'],
-                                           'velocity': runtime['max_velocity_command'],
-                                           'effort': runtime['max_effort_command']})
+        self.router = CommandRouter(spec, {})
+        self.configure(runtime)
         self.state_pub = node.create_publisher(JointState, states_topic, ROBOT_STATE_QOS)
         self.motor_pub = node.create_publisher(JointState, runtime['motor_states_topic'],
                                                ROBOT_STATE_QOS)
@@ -198,6 +215,21 @@ class RobotPlant:
         # Compile/load the kernels before the loop starts (see GearPlant).
         RobotSimulator(spec).step(1e-3)
         self.sim.outputs()
+
+    def configure(self, runtime) -> None:
+        """Take the live runtime values (command bounds)."""
+        self.router.bounds.update(position=runtime['max_position_command'],
+                                  velocity=runtime['max_velocity_command'],
+                                  effort=runtime['max_effort_command'])
+
+    def problems(self) -> bool:
+        """Return True once commands named joints the robot does not have."""
+        return bool(self.router.counts['unknown_joints'])
+
+    def problem_text(self) -> str:
+        """Return the unknown joint names seen, for the diagnostics message."""
+        names = self.router.unknown_names
+        return '; unknown joints: ' + ', '.join(names) if names else ''
 
     def describe(self) -> str:
         """Return the start-up log line's description of the plant."""

@@ -9,7 +9,7 @@ and sim_node are built from, whether it came from a URDF ``<ros2_control>`` tag
 :func:`validate_joint`.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import difflib
 from typing import Any, Dict, Mapping, Optional, Tuple
 
@@ -18,7 +18,7 @@ from swg_actuator.model.parameters import GEAR_SCHEMA, validate as validate_gear
 from swg_actuator.schema import ParameterError
 
 __all__ = ['JointSpec', 'RobotSpec', 'validate_joint', 'joint_defaults', 'single_joint_robot',
-           'STATE_INTERFACES']
+           'STATE_INTERFACES', 'split_by_joint', 'with_joint_values']
 
 #: State interfaces a joint can report (sensor_msgs/JointState fields).
 STATE_INTERFACES = ('position', 'velocity', 'effort')
@@ -153,3 +153,39 @@ def single_joint_robot(values: Optional[Mapping[str, Any]] = None, name: str = '
     joint = JointSpec(name, validate_joint(values or {}, joint=name),
                       tuple(command_interfaces))
     return RobotSpec(name='single_gear', joints=(joint,), source='single gear')
+
+
+def split_by_joint(robot: RobotSpec, flat: Mapping[str, Any]) -> Dict[int, Dict[str, Any]]:
+    """Group ``<joint>.<name>`` entries by joint index: {j: {name: value}}.
+
+    Names that do not start with a joint of ``robot`` are left out.
+
+    Examples
+    --------
+    >>> v = validate_joint({})
+    >>> r = RobotSpec('r', (JointSpec('a', v), JointSpec('b', v)))
+    >>> split_by_joint(r, {'b.gear.stiffness': 2e4, 'rate': 1000.0})
+    {1: {'gear.stiffness': 20000.0}}
+    """
+    index = {n: j for j, n in enumerate(robot.names)}
+    groups: Dict[int, Dict[str, Any]] = {}
+    for name, value in flat.items():
+        joint, _, rest = name.partition('.')
+        if rest and joint in index:
+            groups.setdefault(index[joint], {})[rest] = value
+    return groups
+
+
+def with_joint_values(robot: RobotSpec, flat: Mapping[str, Any]) -> RobotSpec:
+    """Return ``robot`` with each joint's values taken from ``<joint>.<name>`` entries.
+
+    Raises
+    ------
+    ParameterError
+        If a joint's values are refused (the message names the joint).
+    """
+    groups = split_by_joint(robot, flat)
+    joints = tuple(replace(j, values=validate_joint(groups.get(k, {}), base=j.values,
+                                                    joint=j.name))
+                   for k, j in enumerate(robot.joints))
+    return replace(robot, joints=joints)

@@ -1,0 +1,59 @@
+"""CommandWatch and LoopMonitor: timeouts, lockstep answers, slips that warn for a while."""
+
+from swg_actuator.loop.step_clock import StepClock
+from swg_actuator.loop.supervision import CommandWatch, LoopMonitor, OK, WARN
+
+S = 1_000_000_000
+
+
+def test_timeout_fires_once_and_commands_resume():
+    w = CommandWatch(0.1, lockstep=False, resend=True)
+    assert not w.expired(0)                       # no command yet: already timed out
+    assert w.level(0) == WARN and 'no command yet' in w.message(0, 0.0, 'torque 0')
+    assert w.accepted(1 * S)                      # ends the timeout
+    assert not w.expired(1 * S + S // 20)
+    assert w.expired(1 * S + S // 5) and not w.expired(2 * S)
+    msg = w.message(1 * S + S // 5, 0.0, 'torque 0')
+    assert msg == 'command timeout (0.200 s old): torque 0'
+
+
+def test_a_robot_holding_without_commands_is_not_a_fault():
+    w = CommandWatch(0.1, lockstep=False, resend=False)
+    assert w.level(0) == OK
+    assert w.level(0, problems=True) == WARN
+
+
+def test_lockstep_takes_one_answer_per_state():
+    w = CommandWatch(0.1, lockstep=True, resend=True)
+    w.new_state(0)
+    assert not w.offer(answers_this_state=False)  # stamped for another state
+    assert w.offer() and not w.offer()            # second answer is stale
+    assert w.counts['stale_commands'] == 2
+    w.new_state(S)
+    assert not w.answered
+
+
+def test_unanswered_states_are_resent_or_stepped():
+    single = CommandWatch(0.1, lockstep=True, resend=True)
+    single.new_state(0)
+    assert single.level(S // 5) == WARN
+    assert single.give_up(S // 5) == 'resend' and not single.answered
+    assert single.waited(S // 5) == 0.0
+    robot = CommandWatch(0.1, lockstep=True, resend=False)
+    robot.new_state(0)
+    assert robot.give_up(S // 5) == 'step' and robot.answered
+    assert robot.counts['held_steps'] == 1
+
+
+def test_loop_monitor_rate_and_slip_warning_window():
+    clock = StepClock(1000.0, simulated=True)
+    m = LoopMonitor(1000.0, slip_warn=5.0)
+    m.report(0.0, 0, clock, (0, 0, 0))
+    level, msg, values = m.report(2.0, 2000, clock, (16000, 3, 0))
+    assert level == OK and values['rate_achieved_hz'] == 1000.0
+    assert values['substeps_per_step'] == 8.0 and values['contact_events'] == 3
+    clock.slips = 1
+    assert m.report(3.0, 3000, clock, (24000, 3, 0))[0] == WARN
+    assert m.report(7.9, 7900, clock, (0, 0, 0))[0] == WARN
+    level, msg, _ = m.report(8.1, 8100, clock, (0, 0, 0))
+    assert level == OK and '1 slips (last 5.1 s ago)' in msg
