@@ -31,7 +31,10 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <exec_depend>python3-mcap-ros2-support-pip</exec_depend>
+  <!-- pip-only keys exactly as rosdistro's rosdep/python.yaml spells them (checked
+       2026-12-15): mcap-ros2-support (no python3- prefix, no -pip suffix) and
+       python3-rosbags-pip below; every python3-* key here is listed there too. -->
+  <exec_depend>mcap-ros2-support</exec_depend>
   <!-- Robot mode and launch/swg_arm.launch.py (xacro, ros2_control stack). -->
   <exec_depend>python3-lxml</exec_depend>
   <exec_depend>urdfdom_py</exec_depend>

@@ -204,3 +204,19 @@ def test_misspelt_parameter_names_are_warned_with_the_closest(tmp_path):
         'zzzz ignored: controller_node has no such parameter' in log
     assert 'use_sim_time ignored' not in log and 'qos_overrides' not in log
     assert 'setpoint_max ignored' not in log
+
+
+def test_demo_respects_a_users_ros_domain_id(monkeypatch, capsys):
+    from swg_actuator.cli import demo
+    assert demo.demo_domain({'ROS_DOMAIN_ID': '0'}, 1234) == 0
+    assert demo.demo_domain({'ROS_DOMAIN_ID': ' 42 '}, 1234) == 42
+    assert demo.demo_domain({}, 1234) == 35 == demo.demo_domain({'ROS_DOMAIN_ID': ''}, 1234)
+    for bad in ('abc', '-1', '233', '1.5'):
+        with pytest.raises(ValueError, match=f"ROS_DOMAIN_ID = '{bad}' refused: must be an "
+                                             r'integer, allowed \[0, 232\]'):
+            demo.demo_domain({'ROS_DOMAIN_ID': bad}, 1)
+    monkeypatch.setenv('ROS_DOMAIN_ID', 'abc')
+    assert demo.main(['--duration', '1']) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "demo: ROS_DOMAIN_ID = 'abc' refused: must be an integer, allowed " \
+                          '[0, 232]'

@@ -2,10 +2,10 @@
 
 Starts sim_node (the article's nominal gear), controller_node, setpoint_node (a
 sine) and, when it is installed, analyzer_node (which records an MCAP bag and
-publishes ``analysis/phase_lag``) in an isolated ROS domain, watches the loop with a
-probe node, stops everything with SIGINT and prints tracking error, phase lag,
-real-time factor and the bag path.  Exits non-zero with a message if the loop
-did not come up or a node died.
+publishes ``analysis/phase_lag``) in the user's ``ROS_DOMAIN_ID`` (else an isolated
+domain, 1..100 from the pid), watches the loop with a probe node, stops everything
+with SIGINT and prints tracking error, phase lag, real-time factor and the bag path.
+Exits non-zero with a message if the loop did not come up or a node died.
 
 Run: ``make demo`` or ``python -m swg_actuator.cli.demo [--duration 10]``.
 """
@@ -54,6 +54,39 @@ def _fail(message):
     return 1
 
 
+#: Largest ROS_DOMAIN_ID Fast DDS can map to UDP ports (the ROS 2 documentation's limit).
+MAX_DOMAIN_ID = 232
+
+
+def demo_domain(environ, pid: int) -> int:
+    """Return the ROS domain of the demo: the user's ``ROS_DOMAIN_ID`` if set, else 1..100.
+
+    Without a user's domain the demo isolates itself in ``pid % 100 + 1`` (so it does not
+    disturb, or see, other nodes on the machine).
+
+    Raises
+    ------
+    ValueError
+        ``ROS_DOMAIN_ID`` set but not an integer in [0, 232].
+
+    Examples
+    --------
+    >>> demo_domain({'ROS_DOMAIN_ID': '42'}, 7), demo_domain({}, 7)
+    (42, 8)
+    """
+    text = environ.get('ROS_DOMAIN_ID', '').strip()
+    if not text:
+        return pid % 100 + 1
+    try:
+        domain = int(text)
+    except ValueError:
+        domain = -1
+    if not 0 <= domain <= MAX_DOMAIN_ID:
+        raise ValueError(f'ROS_DOMAIN_ID = {text!r} refused: must be an integer, allowed '
+                         f'[0, {MAX_DOMAIN_ID}]')
+    return domain
+
+
 def main(argv=None):
     """Run the demo; return the process exit code."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -65,9 +98,13 @@ def main(argv=None):
     ap.add_argument('--no-analyzer', action='store_true', help='do not start analyzer_node')
     args = ap.parse_args(argv)
 
-    domain = (os.getpid() % 100) + 1
+    try:
+        domain = demo_domain(os.environ, os.getpid())
+    except ValueError as exc:
+        print(f'demo: {exc}', file=sys.stderr)
+        return 2
     os.environ['ROS_DOMAIN_ID'] = str(domain)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
