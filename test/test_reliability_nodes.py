@@ -220,3 +220,59 @@ def test_demo_respects_a_users_ros_domain_id(monkeypatch, capsys):
     err = capsys.readouterr().err
     assert err.strip() == "demo: ROS_DOMAIN_ID = 'abc' refused: must be an integer, allowed " \
                           '[0, 232]'
+
+
+def test_every_message_of_every_topic_of_a_recorded_loop_decodes_strictly(tmp_path):
+    """A short live loop recorded by analyzer_node: rosbags decodes all of it (issue 9, item 5).
+
+    sim_node owns the clock (``clock_mode: sim``), so ``/clock`` is in the bag too; each
+    pre-serialized topic (joint_states, joint_commands, setpoint, torques, deflection,
+    clock) must be canonical CDR, which the strict reader checks message by message.
+    """
+    from pathlib import Path
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+    from sensor_msgs.msg import JointState
+
+    root = Path(__file__).resolve().parents[1]
+    bag = tmp_path / 'loop'
+    probe = Probe('strict_bag_probe')
+    seen = {t: probe.collect(JointState, t, lambda m: 1)
+            for t in ('/joint_states', '/joint_commands', '/setpoint')}
+    procs = []
+    try:
+        ana = NodeProcess('analyzer_node', ['-p', f'bag_path:={bag}'], log_dir=tmp_path)
+        procs.append(ana)
+        probe.spin_until(lambda: probe.node.count_subscribers('/joint_commands') >= 1, 60.0,
+                         'analyzer_node subscribed')
+        procs.append(NodeProcess('sim_node', [
+            '--params-file', str(root / 'config' / 'article_nominal.yaml'),
+            '-p', 'clock_mode:=sim'], log_dir=tmp_path))
+        procs.append(NodeProcess('controller_node', ['-p', 'use_sim_time:=true'],
+                                 log_dir=tmp_path))
+        procs.append(NodeProcess('setpoint_node', ['-p', 'use_sim_time:=true',
+                                                   '-p', 'rate:=200.0'], log_dir=tmp_path))
+        # Closed loop for a while: commands answer states, setpoints arrive.
+        probe.spin_until(lambda: len(seen['/joint_commands']) >= 1000
+                         and len(seen['/setpoint']) >= 200, 120.0,
+                         '1000 commands and 200 setpoints')
+        for p in procs[:0:-1]:
+            assert p.stop() == 0, p.log()
+        assert ana.stop(timeout=30.0) == 0, ana.log()
+    finally:
+        for p in procs:
+            p.stop()
+        probe.close()
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    counts, failures = {}, {}
+    with Reader(bag) as reader:
+        for conn, _, raw in reader.messages():
+            counts[conn.topic] = counts.get(conn.topic, 0) + 1
+            try:
+                typestore.deserialize_cdr(raw, conn.msgtype)
+            except Exception as exc:  # noqa: BLE001 - every refusal is a finding
+                failures.setdefault(conn.topic, [len(raw), str(exc), 0])[2] += 1
+    assert failures == {}, failures
+    for topic in ('/joint_states', '/joint_commands', '/setpoint', '/gear_torque',
+                  '/motor_torque', '/gear_deflection', '/clock', '/diagnostics'):
+        assert counts.get(topic, 0) > 0, (topic, counts)
