@@ -70,6 +70,41 @@ def test_loop_thread_stopped_or_shut_down_is_no_failure():
     assert loop_failures(context) == []
 
 
+def test_polled_subscription_counts_whatever_the_decoder_raises():
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import JointState
+
+    from swg_actuator.nodes.polling import PolledSubscription
+
+    def decode(data):
+        if data[4:8] == b'\x01\x00\x00\x00':
+            raise RuntimeError('a decoder bug, not a ValueError')
+        if data[4:8] == b'\x02\x00\x00\x00':
+            raise ValueError('refused')
+        return len(data)
+    probe = Probe('polled_subscription_probe')
+    try:
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        sub = PolledSubscription(probe.node, JointState, 'polled_check', qos, decode=decode)
+        pub = probe.node.create_publisher(JointState, 'polled_check', qos)
+        probe.spin_until(lambda: pub.get_subscription_count() >= 1, 20.0, 'loopback match')
+        for sec in (1, 2, 3):
+            m = JointState()
+            m.header.stamp.sec = sec
+            pub.publish(m)
+        got = []
+        deadline = time.monotonic() + 20.0
+        while len(got) < 3 and time.monotonic() < deadline:
+            sub.wait(0.1)
+            got += sub.take_all()
+    finally:
+        probe.close()
+    assert [m for m, _ in got] == [None, None, 36]
+    assert all('received_timestamp' in info for _, info in got)
+    assert sub.undecodable == 2
+    assert sub.last_error.startswith('ValueError: refused at ')
+
+
 # A node whose loop raises after a few passes, run by run_node in a real process.
 _DYING_NODE = '''
 import time
