@@ -18,7 +18,7 @@ import numpy as np
 from swg_actuator.control import drive
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model import joints as kernel
-from swg_actuator.model.parameters import output_referred, to_vector
+from swg_actuator.model.parameters import CHECK_PERIOD, output_referred, to_vector
 from swg_actuator.model.simulator import _remap_state
 from swg_actuator.robot.spec import RobotSpec, validate_joint
 
@@ -116,10 +116,14 @@ class RobotSimulator:
         self.hold()
 
     # -- parameters ---------------------------------------------------------------------
-    def check_parameters(self, joint: int, changes: Mapping[str, Any]) -> Dict[str, Any]:
-        """Return the joint's full values with ``changes``, or raise ParameterError."""
+    def check_parameters(self, joint: int, changes: Mapping[str, Any],
+                         dt: float = CHECK_PERIOD) -> Dict[str, Any]:
+        """Return the joint's full values with ``changes``, or raise ParameterError.
+
+        ``dt`` is the period (s) the joint must stay steppable at.
+        """
         return validate_joint(changes, base=self.values[joint],
-                              joint=self.spec.joints[joint].name)
+                              joint=self.spec.joints[joint].name, dt=dt)
 
     def set_parameters(self, joint: int, changes: Mapping[str, Any],
                        checked: Optional[Dict[str, Any]] = None) -> None:

@@ -83,17 +83,17 @@ class SimNode(Node):
         self.params = SchemaParameters(self, physics + (SIM_RUNTIME_SCHEMA,),
                                        check=self._check, apply=self._apply)
         v = self.params.values
+        self.rate = v['rate']
+        self.dt = 1.0 / self.rate
         if self.robot is None:
             self.plant = GearPlant(self, self.params.subset(GEAR_SCHEMA), v)
         else:
-            self.robot = with_joint_values(self.robot, v)   # start-up -p overrides
+            self.robot = with_joint_values(self.robot, v, dt=self.dt)   # start-up -p overrides
             self.plant = RobotPlant(self, self.robot, v)
         self.sim = self.plant.sim
         # The loop thread steps the plant while parameter sets and resets arrive on
         # the executor thread.
         self.lock = threading.Lock()
-        self.rate = v['rate']
-        self.dt = 1.0 / self.rate
         self.sim_clock = v['clock_mode'] == 'sim'
         self.clock = StepClock(self.rate, self.sim_clock,
                                wall_ns=lambda: self.get_clock().now().nanoseconds)
@@ -169,10 +169,12 @@ class SimNode(Node):
 
     def _check(self, changes, values):
         for joint, group in self._physics(changes).items():
+            dt = 1.0 / values['rate']     # the period the gear must be steppable at
             if joint is None:
-                gear_parameters.validate(group, base={n: values[n] for n in GEAR_SCHEMA.names()})
+                gear_parameters.validate(group, base={n: values[n] for n in GEAR_SCHEMA.names()},
+                                         dt=dt)
             elif hasattr(self, 'sim'):      # start-up values are checked by the robot spec
-                self.sim.check_parameters(joint, group)
+                self.sim.check_parameters(joint, group, dt=dt)
         merged = dict(values, **changes)
         if merged['lockstep'] and merged['clock_mode'] != 'sim':
             raise ParameterError('lockstep = True refused: needs clock_mode sim '

@@ -71,7 +71,7 @@ class GearPlant:
     safe_state = 'motor torque 0'
 
     def __init__(self, node, values, runtime):
-        self.sim = GearSimulator(values)
+        self.sim = GearSimulator(values, dt=1.0 / runtime['rate'])
         self.input_joint = runtime['input_joint']
         output_joint = runtime['output_joint']
         self.configure(runtime)
@@ -96,7 +96,7 @@ class GearPlant:
                                 *(lambda m, v, a=a: setattr(m.vector, a, v) for a in 'xyz'))
         # Load the compiled kernels now (first calls take ~0.1–1 s), not in the first
         # periods, which would otherwise all be overruns.
-        GearSimulator(self.sim.values).step(0.0, 0.0, 1e-3)
+        GearSimulator(self.sim.values, dt=self.sim.dt).step(0.0, 0.0, self.sim.dt)
         self.sim.deflection()
 
     def configure(self, runtime) -> None:

@@ -14,7 +14,7 @@ import difflib
 from typing import Any, Dict, Mapping, Optional, Tuple
 
 from swg_actuator.control.drive import DRIVE_SCHEMA, mode_of
-from swg_actuator.model.parameters import GEAR_SCHEMA, validate as validate_gear
+from swg_actuator.model.parameters import CHECK_PERIOD, GEAR_SCHEMA, validate as validate_gear
 from swg_actuator.schema import ParameterError
 
 __all__ = ['JointSpec', 'RobotSpec', 'validate_joint', 'joint_defaults', 'single_joint_robot',
@@ -30,8 +30,11 @@ def joint_defaults() -> Dict[str, Any]:
 
 
 def validate_joint(values: Mapping[str, Any], base: Optional[Mapping[str, Any]] = None,
-                   joint: str = '') -> Dict[str, Any]:
+                   joint: str = '', dt: float = CHECK_PERIOD) -> Dict[str, Any]:
     """Validate a (partial) set of gear and drive values on top of ``base``.
+
+    ``dt`` is the simulator period (s) the gear must be steppable at
+    (:func:`~swg_actuator.model.parameters.check_steppable`).
 
     Raises
     ------
@@ -53,7 +56,7 @@ def validate_joint(values: Mapping[str, Any], base: Optional[Mapping[str, Any]] 
             raise _named(ParameterError(f'{name} refused: unknown gear or drive parameter '
                                         f'(value {value!r}){hint}'), joint)
     try:
-        full.update(validate_gear(gear, base={n: full[n] for n in GEAR_SCHEMA.names()}))
+        full.update(validate_gear(gear, base={n: full[n] for n in GEAR_SCHEMA.names()}, dt=dt))
         full.update(DRIVE_SCHEMA.validate(drv, base={n: full[n] for n in DRIVE_SCHEMA.names()}))
     except ParameterError as exc:
         raise _named(exc, joint) from None
@@ -176,7 +179,8 @@ def split_by_joint(robot: RobotSpec, flat: Mapping[str, Any]) -> Dict[int, Dict[
     return groups
 
 
-def with_joint_values(robot: RobotSpec, flat: Mapping[str, Any]) -> RobotSpec:
+def with_joint_values(robot: RobotSpec, flat: Mapping[str, Any],
+                      dt: float = CHECK_PERIOD) -> RobotSpec:
     """Return ``robot`` with each joint's values taken from ``<joint>.<name>`` entries.
 
     Raises
@@ -186,6 +190,6 @@ def with_joint_values(robot: RobotSpec, flat: Mapping[str, Any]) -> RobotSpec:
     """
     groups = split_by_joint(robot, flat)
     joints = tuple(replace(j, values=validate_joint(groups.get(k, {}), base=j.values,
-                                                    joint=j.name))
+                                                    joint=j.name, dt=dt))
                    for k, j in enumerate(robot.joints))
     return replace(robot, joints=joints)
