@@ -1,5 +1,7 @@
 """setpoint_node as a real process: waveforms from the core, on the (simulated) node clock."""
 
+import time
+
 import pytest
 from rosgraph_msgs.msg import Clock
 from ros_harness import NodeProcess, Probe, stamp_ns
@@ -46,11 +48,47 @@ def test_setpoint_follows_sim_clock_and_live_parameters(probe, tmp_path):
         assert not res.successful and 'waveform' in res.reason
         (res,) = probe.set_params(client, amplitude=0.2)
         assert res.successful
+        vec2 = setpoint_vector(SETPOINT_SCHEMA.validate(dict(SINE, amplitude=0.2)))
+
+        def new_amplitude(entry):
+            stamp, _, pos, vel = entry
+            return (pos, vel) == signal_value(vec2, stamp * 1e-9)
+        # Setpoints published before the change may still be on their way.
+        probe.spin_until(lambda: new_amplitude(got[-1]), 10.0, 'the new amplitude')
         n = len(got)
         probe.spin_until(lambda: len(got) >= n + 20, 10.0, 'setpoints after the change')
-        vec2 = setpoint_vector(SETPOINT_SCHEMA.validate(dict(SINE, amplitude=0.2)))
-        stamp, _, pos, vel = got[-1]
-        assert (pos, vel) == signal_value(vec2, stamp * 1e-9)
+        assert all(new_amplitude(e) for e in got[n:])
     finally:
         probe.node.destroy_timer(timer)
         node.stop()
+
+
+def test_under_a_1khz_sim_clock_every_period_gets_its_setpoint(probe, tmp_path):
+    """/clock in 1 ms steps at about 1 kHz: one setpoint per simulated ms, none lost.
+
+    A node-clock timer through the executor published about 174 per simulated second
+    under sim_node's 1 kHz /clock; the setpoint thread follows /clock itself.
+    """
+    got = probe.collect(JointState, '/fast/setpoint', lambda m: stamp_ns(m.header.stamp))
+    clock = probe.node.create_publisher(Clock, '/clock', 1000)
+    node = NodeProcess('setpoint_node', ['-r', '__ns:=/fast', '-p', 'use_sim_time:=true'],
+                       log_dir=tmp_path)
+    try:
+        probe.spin_until(lambda: probe.node.count_subscribers('/clock') >= 1
+                         and probe.node.count_publishers('/fast/setpoint') >= 1, 30.0,
+                         'setpoint_node on /clock')
+        probe.spin_for(0.5)    # discovery both ways before the ticks
+        start = 5_000_000_000
+        t0 = time.monotonic()
+        for k in range(2001):
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = divmod(start + k * 1_000_000, 1_000_000_000)
+            clock.publish(msg)
+            probe.executor.spin_once(timeout_sec=max(0.0, t0 + (k + 1) * 1e-3 - time.monotonic()))
+        end = start + 2000 * 1_000_000
+        probe.spin_until(lambda: got and got[-1] >= end, 20.0, 'the setpoint of the last tick')
+    finally:
+        node.stop()
+    span = [s for s in got if start <= s <= end]
+    assert span == list(range(span[0], end + 1, 1_000_000))   # every ms, in order, no gap
+    assert span[0] <= start + 50_000_000
