@@ -108,3 +108,28 @@ def test_tables_state_their_test_condition(study):
     for title in ('Table 1', 'Table 2', 'Table 3'):
         assert title in md
     assert md.count('closed loop') >= 4 and 'output-side feedback' in md
+
+
+def test_bode_curves_come_from_the_tables_chirp_runs(study):
+    # The stiffness table's chirp runs carry their transfer estimate: the Bode curves
+    # are those runs (equal to a fresh chirp_bode of the same gear), not new ones.
+    from swg_actuator.study.article import CHIRP, STIFFNESS_LEVELS
+    from swg_actuator.study.bode import chirp_bode
+    assert [c.label for c in study.bode] == [f'K ×{k:g}' for k in STIFFNESS_LEVELS]
+    base = preset('article_nominal')
+    fresh = chirp_bode(dict(base, **{'gear.stiffness': base['gear.stiffness'] * 4.0}), CHIRP)
+    assert np.array_equal(study.bode[1].response, fresh.response)
+    assert np.array_equal(study.bode[1].linear.response, fresh.linear.response)
+
+
+def test_plotting_the_study_simulates_nothing(study, tmp_path, monkeypatch):
+    from swg_actuator import scenario
+    from swg_actuator.study import bode, figures, plots
+
+    def refuse(*a, **k):
+        raise AssertionError('plotting ran a simulation')
+    for mod in (scenario, figures, bode):
+        monkeypatch.setattr(mod, 'simulate', refuse)
+    paths = plots.article_figures(study, str(tmp_path))
+    assert str(tmp_path / 'bode_stiffness.png') in paths
+    assert all((tmp_path / p).stat().st_size > 0 for p in paths)

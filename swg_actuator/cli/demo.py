@@ -213,7 +213,7 @@ def _records(states, setpoints, bag):
     """(t_sp, sp, t_js, θ_m, θ_o) in seconds from the first stamp: bag if any, else probe."""
     if bag is not None and bag.exists():
         from swg_actuator.bag.reader import BagReader
-        from swg_actuator.cli.analyze_bag import load_loop
+        from swg_actuator.bag.loop_record import load_loop
         with BagReader(bag) as reader:
             d, _ = load_loop(reader, '/setpoint', '/joint_states')
         if d is None:

@@ -63,8 +63,11 @@ from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, Dict, List, Optional, Sequence
 
+import numpy as np
+
 from swg_actuator.model.lubricant import viscosity
 from swg_actuator.model.parameters import ARCMIN, preset
+from swg_actuator.study.bode import linear_response
 from swg_actuator.study.figures import TestCondition
 from swg_actuator.study.runner import format_value, run_variants, SweepResult
 from swg_actuator.study.variants import expand, parse_vary
@@ -126,10 +129,16 @@ class ArticleTable:
 
 @dataclass
 class ArticleStudy:
-    """All computed tables plus the sweeps behind them (for plots and tests)."""
+    """All computed tables plus the sweeps behind them (for plots and tests).
+
+    ``bode`` holds the closed-loop Bode curves of the stiffness study (one
+    :class:`~swg_actuator.study.transfer.BodeData` per level, the linear curve
+    attached), taken from the chirp runs of the table: plotting runs nothing.
+    """
 
     tables: Dict[str, ArticleTable]
     sweeps: Dict[str, SweepResult] = field(default_factory=dict)
+    bode: List[Any] = field(default_factory=list)
 
     def to_markdown(self) -> str:
         """All tables, in article order."""
@@ -150,6 +159,16 @@ def _run(spec_or_variants, test, base, executor, progress, desc) -> SweepResult:
                 else spec_or_variants)
     return run_variants(variants, test, executor=executor, workers=1, progress=progress,
                         desc=desc)
+
+
+def _with_linear(data, values, test, label):
+    """Label a chirp run's transfer estimate and attach the linear curve over its band."""
+    data.label = label
+    if data.frequency_hz.size:
+        dense = np.logspace(np.log10(data.frequency_hz[0]),
+                            np.log10(data.frequency_hz[-1]), 400)
+        data.linear = linear_response(values, dense, test.mode, test.controller, test.dt)
+    return data
 
 
 def _levels(xs: Sequence[float]) -> str:
@@ -185,6 +204,7 @@ def run_article(executor: Optional[Executor] = None, workers: Optional[int] = No
         own = executor = ProcessPoolExecutor(max_workers=workers)
     tables: Dict[str, ArticleTable] = {}
     sweeps: Dict[str, SweepResult] = {}
+    bode = []
 
     def go(key, spec, test):
         sweeps[key] = _run(spec, test, base, executor, progress, key)
@@ -264,6 +284,8 @@ def run_article(executor: Optional[Executor] = None, workers: Optional[int] = No
                  f'phase lag 10 Hz: {SINE_10.describe()}',
                  f'bandwidth and peak: {CHIRP.describe()}; bandwidth = first frequency 3 dB '
                  'below the lowest-frequency gain, peak relative to it'])
+            bode = [_with_linear(r.response, v.gear, CHIRP, f'K ×{k:g}')
+                    for k, v, r in zip(STIFFNESS_LEVELS, ch.variants, ch.results)]
         if 'grease' in which:
             variants = expand([parse_vary('lubricant=grease_a,grease_b'),
                                parse_vary('temperature=' + ','.join(
@@ -293,4 +315,4 @@ def run_article(executor: Optional[Executor] = None, workers: Optional[int] = No
     finally:
         if own is not None:
             own.shutdown()
-    return ArticleStudy(tables, sweeps)
+    return ArticleStudy(tables, sweeps, bode)

@@ -16,7 +16,7 @@ a :class:`RunFigures` with the analysis package's definitions:
   (:func:`swg_actuator.analysis.step.step_metrics`,
   :func:`swg_actuator.analysis.limit_cycle.detect_limit_cycle`);
 * ``chirp`` -- linear chirp; the transfer estimate gives the −3 dB bandwidth
-  and the resonance peak (:func:`swg_actuator.study.bode.chirp_bode`);
+  and the resonance peak (:func:`swg_actuator.study.transfer.chirp_transfer`);
 * ``free`` -- free vibration of the loaded mesh (open loop): a load torque
   :math:`T_l` = A at the output is balanced by a constant motor torque
   :math:`T_l/i`, the teeth start in contact at 1.5× the static deflection
@@ -42,6 +42,7 @@ from swg_actuator.model import dynamics as dyn
 from swg_actuator.model.parameters import natural_frequency, output_referred, validate
 from swg_actuator.scenario import Scenario, simulate
 from swg_actuator.study.metrics import fit_damped_oscillation
+from swg_actuator.study.transfer import BodeData, chirp_transfer
 
 __all__ = ['TestCondition', 'RunFigures', 'RunResult', 'evaluate', 'KINDS', 'FIGURE_UNITS']
 
@@ -238,6 +239,9 @@ class RunResult:
     t, setpoint, output, motor : ndarray
         Time (s), setpoint (rad, or motor torque N·m in open loop), output angle
         θ_o (rad) and motor angle referred to the output θ_m/i (rad).
+    response : BodeData or None
+        Chirp tests: the transfer estimate the bandwidth and peak come from (for Bode
+        plots without running the chirp again); None for the other kinds.
     """
 
     figures: RunFigures
@@ -245,6 +249,7 @@ class RunResult:
     setpoint: np.ndarray
     output: np.ndarray
     motor: np.ndarray
+    response: Optional[BodeData] = None
 
 
 def _decimate(n: int, keep: int = 1500) -> slice:
@@ -272,7 +277,7 @@ def evaluate(values: Mapping[str, Any], test: TestCondition, keep_trace: bool = 
     """
     full = validate(dict(values))
     sc = test.scenario(full)
-    state = None
+    state = response = None
     if test.kind == 'free':
         state = np.zeros(dyn.N_STATE)
         k_static = test.amplitude / full['gear.stiffness']
@@ -316,8 +321,7 @@ def evaluate(values: Mapping[str, Any], test: TestCondition, keep_trace: bool = 
             fig.limit_cycle_amplitude = lc.amplitude if lc.detected else 0.0
             fig.limit_cycle_frequency = lc.frequency if lc.detected else math.nan
     elif test.kind == 'chirp':
-        from swg_actuator.study.bode import chirp_transfer
-        b = chirp_transfer(tr, test)
+        response = b = chirp_transfer(tr, test)
         fig.bandwidth_hz = b.bandwidth_hz()
         fig.peak_db, fig.peak_hz = b.peak()
     else:
@@ -329,6 +333,6 @@ def evaluate(values: Mapping[str, Any], test: TestCondition, keep_trace: bool = 
         sl = _decimate(t.size)
         motor = tr.motor_angle / full['gear.ratio']
         return RunResult(fig, t[sl].copy(), tr.setpoint[sl].copy(),
-                         tr.output_angle[sl].copy(), motor[sl].copy())
+                         tr.output_angle[sl].copy(), motor[sl].copy(), response)
     empty = np.zeros(0)
-    return RunResult(fig, empty, empty, empty, empty)
+    return RunResult(fig, empty, empty, empty, empty, response)

@@ -96,7 +96,7 @@ def plot_steps(sweep: SweepResult, path: str, max_lines: int = 30) -> str:
 
 
 def plot_bode(curves: Sequence, path: str, title: str = '') -> str:
-    """Bode magnitude/phase of several :class:`~swg_actuator.study.bode.BodeData` and save.
+    """Bode magnitude/phase of several :class:`~swg_actuator.study.transfer.BodeData` and save.
 
     Each curve's attached linear analytic response is drawn as a line in the
     same colour.
@@ -134,10 +134,9 @@ def article_figures(study, outdir: str) -> List[str]:
     Phase lag vs damping, overlaid step responses (damping), output traces of
     the backlash limit-cycle test, phase lag vs temperature per grease, and the
     closed-loop Bode (chirp) for 1× and 4× stiffness with the linear curves.
+    Only draws: every curve comes from ``study`` (an ArticleStudy), nothing is
+    simulated here.
     """
-    from swg_actuator.model.parameters import preset
-    from swg_actuator.study.article import CHIRP, STIFFNESS_LEVELS
-    from swg_actuator.study.bode import chirp_bode
     os.makedirs(outdir, exist_ok=True)
     out = []
     sw = study.sweeps
@@ -154,13 +153,7 @@ def article_figures(study, outdir: str) -> List[str]:
                                             'phase_lag_deg',
                                             os.path.join(outdir, 'phase_lag_vs_temperature.png'),
                                             parameter='temperature'))
-    if 'stiffness_chirp' in sw:
-        base = preset('article_nominal')
-        curves = []
-        for k in STIFFNESS_LEVELS:
-            vals = dict(base)
-            vals['gear.stiffness'] = base['gear.stiffness'] * k
-            curves.append(chirp_bode(vals, CHIRP, label=f'K ×{k:g}'))
-        out.append(plot_bode(curves, os.path.join(outdir, 'bode_stiffness.png'),
-                             CHIRP.describe()))
+    if study.bode and 'stiffness_chirp' in sw:
+        out.append(plot_bode(study.bode, os.path.join(outdir, 'bode_stiffness.png'),
+                             sw['stiffness_chirp'].test.describe()))
     return out
