@@ -22,7 +22,7 @@ import numpy as np
 
 from swg_actuator.control import law
 from swg_actuator.control.parameters import (
-    CONTROLLER_SCHEMA, gains_vector, SETPOINT_SCHEMA, setpoint_vector)
+    controller_for_gear, gains_vector, SETPOINT_SCHEMA, setpoint_vector)
 from swg_actuator.control.signals import signal_value
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model.parameters import to_vector, validate
@@ -143,9 +143,7 @@ def _run(x, p, gains, ctrl, sig, closed_loop, load, dt, n, every, out, stats):
 
 
 def _controller_values(scenario: Scenario, values: Mapping[str, Any]) -> Dict[str, Any]:
-    ctrl = {'gear_ratio': values['gear.ratio'], 'torque_limit': values['motor.torque_limit']}
-    ctrl.update(scenario.controller)
-    return CONTROLLER_SCHEMA.validate(ctrl)
+    return controller_for_gear(values, scenario.controller)
 
 
 def simulate(values: Optional[Mapping[str, Any]], scenario: Scenario,

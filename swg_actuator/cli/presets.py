@@ -18,7 +18,7 @@ import yaml
 
 from swg_actuator.control.drive import DRIVE_SCHEMA
 from swg_actuator.control.parameters import (
-    CONTROLLER_PRESETS, CONTROLLER_SCHEMA, SETPOINT_SCHEMA)
+    CONTROLLER_PRESETS, CONTROLLER_SCHEMA, controller_for_gear, SETPOINT_SCHEMA)
 from swg_actuator.model.parameters import GEAR_SCHEMA, PRESETS, preset
 from swg_actuator.nodes.node_parameters import (
     CONTROLLER_NODE_SCHEMA, SETPOINT_NODE_SCHEMA, SIM_NODE_SCHEMA)
@@ -52,7 +52,7 @@ def preset_yaml(name: str) -> str:
 
 def controller_yaml(name: str) -> str:
     """Return the controller_node params file that goes with gear preset ``name``."""
-    values = CONTROLLER_SCHEMA.validate(CONTROLLER_PRESETS.get(name, {}))
+    values = controller_for_gear(preset(name), CONTROLLER_PRESETS.get(name))
     doc = {'controller_node': {'ros__parameters': _nest(values)}}
     body = yaml.safe_dump(doc, sort_keys=False, allow_unicode=True, width=100)
     return (HEADER.format(path=f'config/controller_{name}.yaml')

@@ -7,7 +7,7 @@ loop of K_p = 20 1/s with velocity feed-forward, well below the 33 Hz mesh
 resonance.
 """
 
-from typing import Any, Mapping
+from typing import Any, Dict, Mapping, Optional
 
 import numpy as np
 
@@ -15,8 +15,8 @@ from swg_actuator.control import law
 from swg_actuator.control.signals import signal_vector, WAVEFORMS
 from swg_actuator.schema import ParamSpec, Schema
 
-__all__ = ['CONTROLLER_SCHEMA', 'SETPOINT_SCHEMA', 'CONTROLLER_PRESETS', 'gains_vector',
-           'setpoint_vector']
+__all__ = ['CONTROLLER_SCHEMA', 'SETPOINT_SCHEMA', 'CONTROLLER_PRESETS', 'GEAR_FACTS',
+           'controller_for_gear', 'gains_vector', 'setpoint_vector']
 
 CONTROLLER_SCHEMA = Schema('controller_node', (
     ParamSpec('position.kp', 20.0, '1/s', 'Position-loop gain: velocity command per rad of '
@@ -65,7 +65,9 @@ SETPOINT_SCHEMA = Schema('setpoint_node', (
 ))
 
 
-#: Controller settings matching each gear preset (entries that differ from the defaults).
+#: Controller settings matching each gear preset: only the gains that differ from the
+#: defaults.  The gear's facts (ratio, torque limit) are never repeated here:
+#: :func:`controller_for_gear` takes them from the gear values.
 #: ``article_literal``: the output-referred motor inertia is 2.2e-4 kg·m², 6400× lighter
 #: than the nominal reading, so motor-side feedback with the nominal gains would drive a
 #: velocity loop of Kv/J_i ≈ 4.5e5 rad/s through a 1 kHz controller (it chatters at the
@@ -77,6 +79,46 @@ CONTROLLER_PRESETS = {
                         'position.kp': 20.0},
     'catalog_piecewise': {},
 }
+
+
+#: Controller parameter -> the gear parameter it must equal (the controller's copy of a
+#: fact the gear owns).
+GEAR_FACTS = {'gear_ratio': 'gear.ratio', 'torque_limit': 'motor.torque_limit'}
+
+
+def controller_for_gear(gear: Mapping[str, Any], overrides: Optional[Mapping[str, Any]] = None
+                        ) -> Dict[str, Any]:
+    """Return a gear's controller parameters: its ratio and torque limit, then overrides.
+
+    ``gear_ratio`` = ``gear.ratio`` (i) and ``torque_limit`` = ``motor.torque_limit``
+    (T_max, N·m) come from the gear values (:data:`GEAR_FACTS`); ``overrides`` (for
+    example ``CONTROLLER_PRESETS[name]``, or a scenario's controller settings) are
+    applied after them, so an explicit ``gear_ratio`` still wins (a controller that
+    assumes a wrong ratio on purpose).
+
+    Parameters
+    ----------
+    gear : mapping
+        Gear parameters holding ``gear.ratio`` and ``motor.torque_limit`` (a preset or a
+        validated set).
+    overrides : mapping, optional
+        Controller parameters to set on top.
+
+    Returns
+    -------
+    dict
+        Every controller parameter, validated by :data:`CONTROLLER_SCHEMA`.
+
+    Examples
+    --------
+    >>> c = controller_for_gear({'gear.ratio': 100.0, 'motor.torque_limit': 3.5},
+    ...                         {'feedback': 'output'})
+    >>> c['gear_ratio'], c['torque_limit'], c['feedback']
+    (100.0, 3.5, 'output')
+    """
+    values = {name: gear[fact] for name, fact in GEAR_FACTS.items()}
+    values.update(overrides or {})
+    return CONTROLLER_SCHEMA.validate(values)
 
 
 def gains_vector(values: Mapping[str, Any]) -> np.ndarray:

@@ -34,7 +34,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
-from swg_actuator.control.parameters import CONTROLLER_SCHEMA
+from swg_actuator.control.parameters import controller_for_gear
 from swg_actuator.model.parameters import output_referred, validate
 from swg_actuator.scenario import simulate
 from swg_actuator.study.figures import evaluate
@@ -93,9 +93,7 @@ def linear_response(values: Mapping[str, Any], frequency_hz, mode='closed_loop',
     hold = np.exp(-s * dt / 2.0)
     if mode == 'open_loop':
         return BodeData(f, i * p_o * hold, 'linear two-mass (β = 0)', 'open_loop')
-    ctrl = {'gear_ratio': i, 'torque_limit': full['motor.torque_limit']}
-    ctrl.update(controller or {})
-    g = CONTROLLER_SCHEMA.validate(ctrl)
+    g = controller_for_gear(full, controller)
     # The controller assumes its own gear_ratio: the motor-side feedback it forms is
     # θ_m/i_c = θ_i·i/i_c, and the torque it applies is T_out·i/i_c at the output.
     scale = i / g['gear_ratio']
