@@ -12,9 +12,26 @@ No ROS import: the checks read any object with ``name``, ``position`` and
 """
 
 import math
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Dict, NamedTuple, Optional, Sequence, Tuple
 
-__all__ = ['JointLookup', 'SetpointGuard', 'read_state']
+__all__ = ['JointLookup', 'SetpointGuard', 'GearState', 'ReceivedState', 'read_state']
+
+
+class GearState(NamedTuple):
+    """Both sides of the gear as one joint_states message reports them (rad, rad/s)."""
+
+    motor_angle: float       #: θ_m, at the motor shaft
+    motor_velocity: float    #: ω_m
+    output_angle: float      #: θ_o, at the gear output
+    output_velocity: float   #: ω_o
+
+
+class ReceivedState(NamedTuple):
+    """A checked joint_states message: its stamp, the gear state and when it arrived."""
+
+    stamp_ns: int            #: header stamp (ns, the node clock of the sender)
+    gear: GearState
+    received_ns: int         #: steady-clock arrival time (ns), for the state's age
 
 
 class JointLookup:
@@ -52,8 +69,8 @@ class JointLookup:
         return self._indices
 
 
-def read_state(msg, lookup: JointLookup) -> Tuple[Optional[tuple], str]:
-    """Return ``((θ_m, ω_m, θ_o, ω_o), '')`` from a two-joint state, or ``(None, reason)``.
+def read_state(msg, lookup: JointLookup) -> Tuple[Optional[GearState], str]:
+    """Return ``(GearState(θ_m, ω_m, θ_o, ω_o), '')`` from a two-joint state, or ``(None, why)``.
 
     ``lookup`` wants (input joint, output joint).  Reasons: ``unknown_joint`` (a
     wanted name missing), ``malformed`` (position or velocity not as long as
@@ -66,7 +83,7 @@ def read_state(msg, lookup: JointLookup) -> Tuple[Optional[tuple], str]:
     if len(msg.position) != n or len(msg.velocity) != n:
         return None, 'malformed'
     ii, io = idx
-    s = (msg.position[ii], msg.velocity[ii], msg.position[io], msg.velocity[io])
+    s = GearState(msg.position[ii], msg.velocity[ii], msg.position[io], msg.velocity[io])
     if not all(math.isfinite(x) for x in s):
         return None, 'not_finite'
     return s, ''

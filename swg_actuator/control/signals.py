@@ -21,10 +21,21 @@ from swg_actuator import jit_cache
 
 jit_cache.configure()  # before any @njit: a cache per kernel version
 
-__all__ = ['WAVEFORMS', 'S_KIND', 'S_AMPLITUDE', 'S_FREQUENCY', 'S_OFFSET', 'S_DELAY',
+__all__ = ['WAVEFORMS', 'WAVEFORM_CODE', 'W_CONSTANT', 'W_STEP', 'W_SQUARE', 'W_SINE',
+           'W_CHIRP', 'S_KIND', 'S_AMPLITUDE', 'S_FREQUENCY', 'S_OFFSET', 'S_DELAY',
            'S_F1', 'S_DURATION', 'N_SIGNAL', 'signal_vector', 'signal_value']
 
 WAVEFORMS = ('constant', 'step', 'square', 'sine', 'chirp')
+#: Code of each waveform in a signal vector (``s[S_KIND]``): its index in WAVEFORMS.  The
+#: kernel dispatches on the named codes below, never on a literal, so reordering or
+#: extending WAVEFORMS cannot silently switch waveforms (a test checks every waveform
+#: has its ``W_`` code).
+WAVEFORM_CODE = {name: code for code, name in enumerate(WAVEFORMS)}
+W_CONSTANT = WAVEFORM_CODE['constant']
+W_STEP = WAVEFORM_CODE['step']
+W_SQUARE = WAVEFORM_CODE['square']
+W_SINE = WAVEFORM_CODE['sine']
+W_CHIRP = WAVEFORM_CODE['chirp']
 S_KIND, S_AMPLITUDE, S_FREQUENCY, S_OFFSET, S_DELAY, S_F1, S_DURATION = range(7)
 N_SIGNAL = 7
 
@@ -43,7 +54,7 @@ def signal_vector(waveform='sine', amplitude=0.0, frequency=1.0, offset=0.0,
     if frequency <= 0.0 or chirp_end_frequency <= 0.0 or chirp_duration <= 0.0:
         raise ValueError('frequency, chirp_end_frequency and chirp_duration must be > 0')
     s = np.zeros(N_SIGNAL)
-    s[S_KIND] = WAVEFORMS.index(waveform)
+    s[S_KIND] = WAVEFORM_CODE[waveform]
     s[S_AMPLITUDE] = amplitude
     s[S_FREQUENCY] = frequency
     s[S_OFFSET] = offset
@@ -55,21 +66,32 @@ def signal_vector(waveform='sine', amplitude=0.0, frequency=1.0, offset=0.0,
 
 @njit(cache=True, error_model='numpy')
 def signal_value(s, t):
-    """(θ_ref, ω_ref) of waveform vector ``s`` at time ``t`` (s)."""
+    """(θ_ref, ω_ref) of waveform vector ``s`` at time ``t`` (s).
+
+    The formulas are in the module docstring; before ``start_delay`` every
+    waveform is ``(offset, 0)``.
+
+    Examples
+    --------
+    >>> s = signal_vector('sine', amplitude=2.0, frequency=0.25, offset=1.0)
+    >>> [round(x, 12) for x in signal_value(s, 1.0)]   # a quarter period: the crest
+    [3.0, 0.0]
+    """
     kind = int(s[S_KIND])
     a = s[S_AMPLITUDE]
     off = s[S_OFFSET]
     tau = t - s[S_DELAY]
-    if kind == 0 or tau < 0.0:
+    if kind == W_CONSTANT or tau < 0.0:
         return off, 0.0
     w = 2.0 * math.pi * s[S_FREQUENCY]
-    if kind == 1:
+    if kind == W_STEP:
         return off + a, 0.0
-    if kind == 2:
+    if kind == W_SQUARE:
         v = math.sin(w * tau)
         return off + (a if v >= 0.0 else -a), 0.0
-    if kind == 3:
+    if kind == W_SINE:
         return off + a * math.sin(w * tau), a * w * math.cos(w * tau)
+    # W_CHIRP (signal_vector refuses any other name)
     f0 = s[S_FREQUENCY]
     f1 = s[S_F1]
     dur = s[S_DURATION]

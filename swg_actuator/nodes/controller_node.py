@@ -37,7 +37,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from swg_actuator.control import law
-from swg_actuator.control.input_checks import JointLookup, read_state, SetpointGuard
+from swg_actuator.control.input_checks import (JointLookup, read_state, ReceivedState,
+                                               SetpointGuard)
 from swg_actuator.control.parameters import (CONTROLLER_SCHEMA, gains_vector,
                                              SETPOINT_SCHEMA, setpoint_vector)
 from swg_actuator.control.signals import signal_value
@@ -82,7 +83,7 @@ class ControllerNode(Node):
         self.answer_every_state = bool(self.get_parameter('use_sim_time').value)
         self.law_state = law.new_controller_state()
         self._load_gains()
-        self.state = None            # (stamp_ns, θ_m, ω_m, θ_o, ω_o, steady_ns)
+        self.state = None            # the latest ReceivedState
         self.setpoint = None         # (θ_ref, ω_ref) from the topic
         self.hold = None             # position held until the first setpoint arrives
         self.first_ns = None
@@ -176,7 +177,7 @@ class ControllerNode(Node):
             if s is not None:
                 self.state = s
         s = self.state
-        age = None if s is None else (time.monotonic_ns() - s[5]) * 1e-9
+        age = None if s is None else (time.monotonic_ns() - s.received_ns) * 1e-9
         if age is not None and age <= self.params.values['state_timeout']:
             self._answer(s)
         # else: no command, so the actuator's own timeout takes it to zero torque
@@ -194,7 +195,7 @@ class ControllerNode(Node):
         if values is None:
             self.state_refusals[why] += 1
             return None
-        self.state = (msg.stamp_ns, *values, time.monotonic_ns())
+        self.state = ReceivedState(msg.stamp_ns, values, time.monotonic_ns())
         return self.state
 
     def _take_setpoints(self):
@@ -209,11 +210,11 @@ class ControllerNode(Node):
 
     # -- control ------------------------------------------------------------------------
     def _answer(self, s):
-        stamp_ns = s[0]
+        stamp_ns = s.stamp_ns
         if stamp_ns == self.last[0]:
             self._publish(stamp_ns, self.last[1])   # a re-sent state: same answer
             return
-        fb, fb_vel = law.feedback(self.gains, s[1], s[2], s[3], s[4])
+        fb, fb_vel = law.feedback(self.gains, *s.gear)
         if self.first_ns is None:
             self.first_ns = stamp_ns
             self.hold = fb
@@ -238,7 +239,7 @@ class ControllerNode(Node):
 
     def _publish_diag(self):
         s = self.state
-        age = float('inf') if s is None else (time.monotonic_ns() - s[5]) * 1e-9
+        age = float('inf') if s is None else (time.monotonic_ns() - s.received_ns) * 1e-9
         counts = self.guard.counts
         values = {'updates': self.updates, 'state_age_s': age,
                   'motor_command_Nm': self.last[1], 'tracking_error_rad': self.error,
