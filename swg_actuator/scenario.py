@@ -36,6 +36,7 @@ __all__ = ['Scenario', 'Trajectory', 'simulate', 'simulate_many', 'COLUMNS']
 COLUMNS = ('t', 'setpoint', 'setpoint_velocity', 'motor_angle', 'motor_velocity',
            'output_angle', 'output_velocity', 'motor_torque', 'gear_torque',
            'relative_angle', 'elastic_deflection', 'contact')
+# Column indices the kernel writes, in COLUMNS order (Trajectory reads by name).
 (_T, _REF, _VREF, _TM, _WM, _TO, _WO, _TQM, _TG, _DEL, _DE, _SIDE) = range(len(COLUMNS))
 
 
@@ -124,18 +125,18 @@ def _run(x, p, gains, ctrl, sig, closed_loop, load, dt, n, every, out, stats):
         tm = min(max(cmd, -tlim), tlim)
         if k % every == 0:
             delta, de, side = dyn.deflection(x, p)
-            out[row, 0] = t
-            out[row, 1] = ref
-            out[row, 2] = vref
-            out[row, 3] = p[dyn.P_RATIO] * x[dyn.X_TI]
-            out[row, 4] = p[dyn.P_RATIO] * x[dyn.X_WI]
-            out[row, 5] = x[dyn.X_TO]
-            out[row, 6] = x[dyn.X_WO]
-            out[row, 7] = tm
-            out[row, 8] = dyn.mesh_torque(x, p)
-            out[row, 9] = delta
-            out[row, 10] = de
-            out[row, 11] = side
+            out[row, _T] = t
+            out[row, _REF] = ref
+            out[row, _VREF] = vref
+            out[row, _TM] = p[dyn.P_RATIO] * x[dyn.X_TI]
+            out[row, _WM] = p[dyn.P_RATIO] * x[dyn.X_WI]
+            out[row, _TO] = x[dyn.X_TO]
+            out[row, _WO] = x[dyn.X_WO]
+            out[row, _TQM] = tm
+            out[row, _TG] = dyn.mesh_torque(x, p)
+            out[row, _DEL] = delta
+            out[row, _DE] = de
+            out[row, _SIDE] = side
             row += 1
         if k < n:
             dyn.advance(x, p, cmd, load, dt, stats)

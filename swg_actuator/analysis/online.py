@@ -38,13 +38,6 @@ class RingBuffer:
         self._data[self._n % self._data.shape[0]] = row
         self._n += 1
 
-    @property
-    def last_time(self):
-        """Time of the newest row (s), NaN when empty."""
-        if self._n == 0:
-            return float('nan')
-        return float(self._data[(self._n - 1) % self._data.shape[0], 0])
-
     def window(self, seconds=None):
         """Rows with ``t ≥ t_last − seconds`` (all rows if None), oldest first (a copy)."""
         cap = self._data.shape[0]
@@ -111,10 +104,6 @@ class OnlineAnalyzer:
     def add_state(self, t, theta_m, theta_o, torque=float('nan')):
         """Add one joint_states sample: stamp (s), θ_m (rad), θ_o (rad), T_g (Nm)."""
         self._js.append(t, theta_m, theta_o, torque)
-
-    def counts(self):
-        """Buffered (setpoint, joint_states) sample counts."""
-        return len(self._sp), len(self._js)
 
     def frequency(self):
         """Excitation frequency in use (Hz): the configured one, else the estimate."""

@@ -10,7 +10,7 @@ from typing import Any, Iterable, Mapping
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 __all__ = ['OK', 'WARN', 'ERROR', 'STALE', 'HARDWARE_ID', 'key_values', 'status',
-           'diagnostic_array', 'worst']
+           'diagnostic_array']
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
@@ -40,8 +40,3 @@ def diagnostic_array(stamp, statuses: Iterable[DiagnosticStatus]) -> DiagnosticA
     arr = DiagnosticArray(status=list(statuses))
     arr.header.stamp = stamp
     return arr
-
-
-def worst(levels: Iterable[bytes]) -> bytes:
-    """Return the most severe of ``levels`` (OK if empty)."""
-    return max(levels, default=OK)
