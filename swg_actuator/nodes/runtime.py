@@ -55,6 +55,9 @@ def spin(executor) -> None:
 
 
 def _interrupt(signum, frame):
+    # The first SIGINT/SIGTERM starts the shutdown; a second one (Ctrl-C twice, or
+    # launch's SIGTERM) must not land inside it as another KeyboardInterrupt.
+    _quiet_signals()
     raise KeyboardInterrupt
 
 
@@ -68,17 +71,20 @@ def _note(signum, frame):
     _SIGNALLED.append(signum)
 
 
-def _quiet_signals():
-    """Ignore SIGINT/SIGTERM from now on: the shutdown under way finishes.
+def _quiet_signals(final=False):
+    """Let SIGINT/SIGTERM no longer interrupt: the shutdown under way finishes.
 
-    SIG_IGN rather than a Python handler, because interpreter finalization resets
-    Python handlers to SIG_DFL, and a second Ctrl-C during the DDS teardown would
-    then kill the process (exit -2); an ignored signal stays ignored.  A stuck
-    shutdown is still ended by SIGKILL (``ros2 launch`` escalates to it).
+    During the clean-up a no-op Python handler takes them (switching straight to
+    SIG_IGN while a signal is pending makes Python print "Signal 15 ignored due to
+    race condition").  ``final``: SIG_IGN once the clean-up is done, because
+    interpreter finalization resets Python handlers to SIG_DFL and a late Ctrl-C
+    during the DDS teardown would then kill the process (exit -2); an ignored
+    signal stays ignored.  A stuck shutdown is still ended by SIGKILL (``ros2
+    launch`` escalates to it).
     """
     for sig in (signal.SIGINT, signal.SIGTERM):
         try:
-            signal.signal(sig, signal.SIG_IGN)
+            signal.signal(sig, signal.SIG_IGN if final else _note)
         except ValueError:        # not the main thread (a test calling run_node)
             return
 
@@ -224,5 +230,5 @@ def _clean_up(node, name, code) -> int:
         rclpy.try_shutdown()
     except (Exception, KeyboardInterrupt):  # noqa: BLE001 - already down
         pass
-    _quiet_signals()           # again: rclpy's shutdown restores the handlers it replaced
+    _quiet_signals(final=True)   # also after rclpy's shutdown restored its saved handlers
     return code
