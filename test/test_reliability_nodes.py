@@ -214,6 +214,24 @@ def test_sigint_and_sigterm_exit_0_without_traceback(module, signals, tmp_path):
         probe.close()
 
 
+@pytest.mark.parametrize('signals', [('SIGINT', 'SIGTERM'), ('SIGINT', 'SIGINT')])
+def test_node_with_own_signal_handling_stops_quietly_too(signals, tmp_path):
+    """analyzer_node (like sim_node) takes SIGINT/SIGTERM itself: a second one back to back."""
+    probe = Probe('signal_probe_analyzer')
+    try:
+        node = NodeProcess('analyzer_node', ['-p', 'record:=false'], log_dir=tmp_path)
+        probe.wait_publishers('/analysis/phase_lag', 1, timeout=30.0)
+        for sig in signals:
+            node.proc.send_signal(getattr(signal, sig))
+        code = node.stop(timeout=20.0)
+        log = node.log()
+        assert code == 0, log
+        assert 'Traceback' not in log and 'KeyboardInterrupt' not in log, log
+        assert 'ignored due to race condition' not in log, log
+    finally:
+        probe.close()
+
+
 def test_misspelt_parameter_names_are_warned_with_the_closest(tmp_path):
     params = tmp_path / 'controller.yaml'
     params.write_text('controller_node:\n  ros__parameters:\n'

@@ -29,8 +29,8 @@ _E4 = 1.0e4     # catalog stiffness unit: 10⁴ N·m/rad
 _EM4 = 1.0e-4   # catalog inertia unit: 10⁻⁴ kg·m²
 
 
-def _csf(t1, t2, k1, k2, k3, repeated_peak, wg_inertia, rotor_inertia, motor_friction,
-         output_inertia, mesh_damping):
+def _csf(t1, t2, k1, k2, k3, rated, repeated_peak, momentary_peak, ratcheting, wg_inertia,
+         rotor_inertia, motor_friction, output_inertia, mesh_damping):
     """One CSF-xx-100 preset: catalog columns in catalog units, the rest in SI."""
     ratio = 100.0
     return {
@@ -51,6 +51,11 @@ def _csf(t1, t2, k1, k2, k3, repeated_peak, wg_inertia, rotor_inertia, motor_fri
         # The drive may command the gear's repeated peak torque, not more.
         'motor.torque_limit': repeated_peak / ratio,
         'output.inertia': output_inertia,
+        # Catalog torque ratings (output, N·m), watched by model.ratings.
+        'gear.rated_torque': rated,
+        'gear.repeated_peak_torque': repeated_peak,
+        'gear.momentary_peak_torque': momentary_peak,
+        'gear.ratcheting_torque': ratcheting,
     }
 
 
@@ -58,15 +63,18 @@ def _csf(t1, t2, k1, k2, k3, repeated_peak, wg_inertia, rotor_inertia, motor_fri
 #: the schema defaults).  Sources and conversions: docs/catalog.md.
 CATALOG_PRESETS: Dict[str, Dict[str, Any]] = {
     # Wrist size: a 100 W class servo, a wrist link of 0.02 kg·m² about its axis.
-    'csf_14_100': _csf(t1=2.0, t2=6.9, k1=0.47, k2=0.61, k3=0.71, repeated_peak=28.0,
+    'csf_14_100': _csf(t1=2.0, t2=6.9, k1=0.47, k2=0.61, k3=0.71, rated=7.8, repeated_peak=28.0,
+                       momentary_peak=54.0, ratcheting=100.0,
                        wg_inertia=0.033, rotor_inertia=0.05, motor_friction=1.0e-4,
                        output_inertia=0.02, mesh_damping=0.9),
     # Elbow size: a 400 W class servo, forearm and wrist of 0.5 kg·m².
-    'csf_25_100': _csf(t1=14.0, t2=48.0, k1=3.1, k2=5.0, k3=5.7, repeated_peak=157.0,
+    'csf_25_100': _csf(t1=14.0, t2=48.0, k1=3.1, k2=5.0, k3=5.7, rated=67.0, repeated_peak=157.0,
+                       momentary_peak=284.0, ratcheting=650.0,
                        wg_inertia=0.413, rotor_inertia=0.4, motor_friction=5.0e-4,
                        output_inertia=0.5, mesh_damping=10.0),
     # Base and shoulder size: a 750 W class servo, the arm at 2 kg·m².
-    'csf_32_100': _csf(t1=29.0, t2=108.0, k1=6.7, k2=11.0, k3=12.0, repeated_peak=333.0,
+    'csf_32_100': _csf(t1=29.0, t2=108.0, k1=6.7, k2=11.0, k3=12.0, rated=137.0,
+                       repeated_peak=333.0, momentary_peak=647.0, ratcheting=1300.0,
                        wg_inertia=1.69, rotor_inertia=1.8, motor_friction=1.0e-3,
                        output_inertia=2.0, mesh_damping=29.0),
 }

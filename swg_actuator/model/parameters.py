@@ -30,6 +30,7 @@ import numpy as np
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model.lubricant import (
     calibrated_damping_share, damping_multiplier, GREASES)
+from swg_actuator.model.ratings import check_ratings
 from swg_actuator.schema import ParameterError, ParamSpec, Schema
 
 __all__ = ['GEAR_SCHEMA', 'PRESETS', 'ARCMIN', 'CHECK_PERIOD', 'preset', 'validate',
@@ -129,7 +130,8 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
               'under a torque smaller than T_c creeps instead of sticking exactly',
               symbol='ω_s', minimum=1.0e-6, maximum=10.0),
     ParamSpec('temperature', 20.0, '°C',
-              'Gear and lubricant temperature', symbol='T', minimum=-60.0, maximum=150.0),
+              'Gear and lubricant temperature; with thermal.mode thermal, the ambient the '
+              'gear starts at and cools to', symbol='T', minimum=-60.0, maximum=150.0),
     ParamSpec('lubricant', 'grease_a', '',
               'Grease in the gear (sets how damping varies with temperature); none keeps the '
               'damping at its nominal value', choices=('none',) + tuple(GREASES)),
@@ -140,6 +142,34 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
     ParamSpec('damping.reference_temperature', 20.0, '°C',
               'Temperature at which the nominal damping values hold',
               symbol='T_ref', minimum=-60.0, maximum=150.0),
+    ParamSpec('gear.rated_torque', 0.0, 'N·m',
+              'Catalog rated output torque T_R (continuous at the rated input speed); '
+              'counted in the gear diagnostics, 0 = not rated', symbol='T_R',
+              minimum=0.0, maximum=1.0e6),
+    ParamSpec('gear.repeated_peak_torque', 0.0, 'N·m',
+              'Catalog limit for repeated peak torque T_A (acceleration, deceleration); '
+              'exceeding it makes the gear diagnostics WARN, 0 = not rated', symbol='T_A',
+              minimum=0.0, maximum=1.0e6),
+    ParamSpec('gear.momentary_peak_torque', 0.0, 'N·m',
+              'Catalog limit for momentary peak torque T_M (collisions, emergency stops); '
+              'exceeding it makes the gear diagnostics ERROR, 0 = not rated', symbol='T_M',
+              minimum=0.0, maximum=1.0e6),
+    ParamSpec('gear.ratcheting_torque', 0.0, 'N·m',
+              'Catalog ratcheting torque (the teeth skip); exceeding it makes the gear '
+              'diagnostics ERROR, 0 = not rated', symbol='T_rat', minimum=0.0, maximum=1.0e6),
+    ParamSpec('gear.ratcheting_fault', False, '',
+              'Treat ratcheting as a fault: sim_node latches its safe state (motor torque 0; '
+              'robot: drives hold) until ~/reset'),
+    ParamSpec('thermal.mode', 'fixed', '',
+              'fixed: the gear stays at `temperature`; thermal: losses heat the gear '
+              '(C_th dT/dt = P_loss − (T − T_amb)/R_th) and `temperature` is the ambient',
+              choices=('fixed', 'thermal')),
+    ParamSpec('thermal.capacity', 500.0, 'J/K',
+              'Heat capacity C_th of the gear and its housing (thermal mode)', symbol='C_th',
+              minimum=0.0, maximum=1.0e7, exclusive_min=True),
+    ParamSpec('thermal.resistance', 1.0, 'K/W',
+              'Thermal resistance R_th from the gear to the ambient (thermal mode)',
+              symbol='R_th', minimum=0.0, maximum=1.0e4, exclusive_min=True),
 ))
 
 #: Named parameter sets (only the entries that differ from the schema defaults).
@@ -206,6 +236,7 @@ def validate(values: Mapping[str, Any], base: Mapping[str, Any] = None,
             f'{lead} = {full[lead]!r} refused: the Dahl saturation deflection T_h/σ = '
             f'{th:g}/{sigma:g} = {th / sigma:.3g} rad is below {MIN_DAHL_DEFLECTION:g} rad '
             f'(allowed: gear.hysteresis_torque 0 (off) or >= {MIN_DAHL_DEFLECTION:g}·σ)')
+    check_ratings(full, changed=tuple(values))
     check_steppable(full, dt, changed=tuple(values))
     return full
 

@@ -9,6 +9,13 @@ joint's current position (the drive holds still), velocity and effort at zero.
 Live parameter changes re-map each joint's state exactly as
 :meth:`~swg_actuator.model.simulator.GearSimulator.set_parameters` does, so no
 energy is injected.
+
+Heat.  A joint with ``thermal.mode: thermal`` heats its own
+:class:`~swg_actuator.model.thermal.ThermalNode` with the loss power sampled at
+the end of each period (:func:`~swg_actuator.model.thermal.dissipation_rate`: the
+drive changes the motor torque within a period, so the single-gear energy balance
+over the period does not apply; the thermal time constant of minutes averages the
+samples).
 """
 
 from typing import Any, Dict, Mapping, Optional
@@ -20,6 +27,7 @@ from swg_actuator.model import dynamics as dyn
 from swg_actuator.model import joints as kernel
 from swg_actuator.model.parameters import CHECK_PERIOD, output_referred, to_vector
 from swg_actuator.model.simulator import _remap_state
+from swg_actuator.model.thermal import dissipation_rate, is_thermal, ThermalNode
 from swg_actuator.robot.spec import RobotSpec, validate_joint
 
 __all__ = ['RobotSimulator']
@@ -52,6 +60,7 @@ class RobotSimulator:
         n = len(spec.joints)
         self.n = n
         self.values = [dict(j.values) for j in spec.joints]
+        self.thermal = [ThermalNode(v['temperature']) for v in self.values]
         self.P = np.zeros((n, dyn.N_PARAMS))
         self.D = np.zeros((n, drive.N_DRIVE))
         for j in range(n):
@@ -70,7 +79,12 @@ class RobotSimulator:
 
     def _pack(self, j: int) -> None:
         v = self.values[j]
-        self.P[j] = to_vector(v)
+        if is_thermal(v):
+            node = self.thermal[j]
+            node.packed_temperature = node.temperature
+            self.P[j] = to_vector(dict(v, temperature=node.temperature))
+        else:
+            self.P[j] = to_vector(v)
         ref = output_referred(v)
         self.D[j] = drive.drive_vector(v, self.spec.joints[j].mode, ref['J_i'] + ref['J_o'])
 
@@ -98,6 +112,22 @@ class RobotSimulator:
         kernel.advance_joints(self.X, self.P, self.D, self.S, self.U, self.L, float(dt),
                               self.stats, self.applied)
         self.time += dt
+        for j, v in enumerate(self.values):
+            if not is_thermal(v):
+                continue
+            node = self.thermal[j]
+            t_in = self.applied[j] * self.P[j, dyn.P_RATIO]
+            power = dissipation_rate(self.X[j], self.P[j], t_in, self.L[j])
+            node.step(power, v['temperature'], v['thermal.capacity'], v['thermal.resistance'],
+                      float(dt))
+            if node.needs_repack():
+                self.P[j] = to_vector(dict(v, temperature=node.temperature))
+                node.packed_temperature = node.temperature
+
+    def gear_temperatures(self) -> np.ndarray:
+        """Return each joint's gear temperature (°C): the thermal state or ``temperature``."""
+        return np.array([self.thermal[j].temperature if is_thermal(v) else v['temperature']
+                         for j, v in enumerate(self.values)])
 
     def outputs(self) -> np.ndarray:
         """Return the (n, N_OUT) array of :func:`~swg_actuator.model.joints.joint_outputs`.
@@ -113,6 +143,9 @@ class RobotSimulator:
         self.S[:, :] = 0.0
         self.applied[:] = 0.0
         self.time = 0.0
+        self.thermal = [ThermalNode(v['temperature']) for v in self.values]
+        for j in range(self.n):
+            self._pack(j)
         self.hold()
 
     # -- parameters ---------------------------------------------------------------------
@@ -134,6 +167,8 @@ class RobotSimulator:
         """
         new_values = checked if checked is not None else self.check_parameters(joint, changes)
         old_p = self.P[joint].copy()
+        if not is_thermal(self.values[joint]):
+            self.thermal[joint] = ThermalNode(self.values[joint]['temperature'])
         self.values[joint] = new_values
         self._pack(joint)
         self.X[joint] = _remap_state(self.X[joint], old_p, self.P[joint])

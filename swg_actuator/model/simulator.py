@@ -21,6 +21,12 @@ Damping, friction, temperature and lubricant only dissipate and are applied
 as they are.
 """
 
+Heat.  With ``thermal.mode: thermal`` each period's loss (the energy balance of
+the period: the work of the held motor and load torques minus the change of
+stored energy) heats a :class:`~swg_actuator.model.thermal.ThermalNode`, whose
+temperature, not ``temperature`` (then the ambient), sets the lubricant's
+viscosity (:mod:`swg_actuator.model.thermal`).
+
 import math
 from typing import Any, Dict, Mapping, Optional
 
@@ -29,6 +35,7 @@ import numpy as np
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model.parameters import CHECK_PERIOD, to_vector, validate
 
+from swg_actuator.model.thermal import is_thermal, ThermalNode
 __all__ = ['GearSimulator']
 
 
@@ -70,7 +77,9 @@ class GearSimulator:
                  dt: float = CHECK_PERIOD):
         self.dt = float(dt)
         self.values: Dict[str, Any] = validate(values or {}, dt=self.dt)
-        self.p = to_vector(self.values)
+        self.thermal = ThermalNode(self.values['temperature'])
+        self.p = self._pack(self.values)
+        self.loss_power = 0.0
         self.initial_state = (np.zeros(dyn.N_STATE) if state is None
                               else np.array(state, dtype=float))
         self.x = self.initial_state.copy()
@@ -83,18 +92,52 @@ class GearSimulator:
 
         Returns the new state (a view; copy it to keep it).
         """
-        self.applied_motor_torque = dyn.advance(self.x, self.p, float(motor_torque),
-                                                float(load_torque), float(dt), self.stats)
+        if not is_thermal(self.values):
+            self.applied_motor_torque = dyn.advance(self.x, self.p, float(motor_torque),
+                                                    float(load_torque), float(dt), self.stats)
+            self.time += dt
+            return self.x
+        x0 = self.x.copy()
+        e0 = dyn.mechanical_energy(x0, self.p)
+        tm = dyn.advance(self.x, self.p, float(motor_torque), float(load_torque), float(dt),
+                         self.stats)
+        self.applied_motor_torque = tm
+        # Held torques over the period: their work is exact, T·Δθ.
+        work = (tm * self.p[dyn.P_RATIO] * (self.x[dyn.X_TI] - x0[dyn.X_TI])
+                - float(load_torque) * (self.x[dyn.X_TO] - x0[dyn.X_TO]))
+        self.loss_power = (work - (dyn.mechanical_energy(self.x, self.p) - e0)) / dt
+        v = self.values
+        self.thermal.step(self.loss_power, v['temperature'], v['thermal.capacity'],
+                          v['thermal.resistance'], float(dt))
+        if self.thermal.needs_repack():
+            self.p = self._pack(v)      # damping only: no stored energy changes
         self.time += dt
         return self.x
 
     def reset(self, state=None) -> None:
+    def _pack(self, values: Mapping[str, Any]) -> np.ndarray:
+        """Pack ``values``; in thermal mode at the gear temperature, not the ambient."""
+        if not is_thermal(values):
+            return to_vector(values)
+        self.thermal.packed_temperature = self.thermal.temperature
+        return to_vector(dict(values, temperature=self.thermal.temperature))
+
+    @property
+    def gear_temperature(self) -> float:
+        """Gear (lubricant) temperature in °C: ``temperature``, or the thermal state."""
+        if is_thermal(self.values):
+            return self.thermal.temperature
+        return float(self.values['temperature'])
+
         """Return to the initial state (or ``state``) at time zero."""
         self.x = (self.initial_state.copy() if state is None
                   else np.array(state, dtype=float))
         self.time = 0.0
         self.applied_motor_torque = 0.0
 
+        self.thermal = ThermalNode(self.values['temperature'])
+        self.loss_power = 0.0
+        self.p = self._pack(self.values)
     def set_parameters(self, changes: Mapping[str, Any]) -> Dict[str, Any]:
         """Validate and apply ``changes``; re-map the state to keep stored energy.
 
@@ -105,7 +148,10 @@ class GearSimulator:
             the period ``dt`` given at construction; nothing is changed then.
         """
         new_values = validate(changes, base=self.values, dt=self.dt)
-        new_p = to_vector(new_values)
+        if not is_thermal(self.values):
+            # Entering the thermal mode (or staying fixed): the gear starts where it was.
+            self.thermal = ThermalNode(self.values['temperature'])
+        new_p = self._pack(new_values)
         self.x = _remap_state(self.x, self.p, new_p)
         self.values = new_values
         self.p = new_p

@@ -54,6 +54,7 @@ __all__ = ['SimNode', 'main']
 #: How long stop() waits for reliable readers to acknowledge the last states (s).
 _ACK_TIMEOUT_S = 4.0
 _LEVELS = (diag.OK, diag.WARN)
+_GEAR_LEVELS = (diag.OK, diag.WARN, diag.ERROR)   # model.ratings OK, WARN, ERROR
 
 
 def _stamp(ns: int) -> Time:
@@ -344,7 +345,8 @@ class SimNode(Node):
         gear_msg, gear = self.plant.gear_status(self.params.values)
         statuses = [diag.status('sim_node: loop', _LEVELS[loop_level], loop_msg, loop),
                     diag.status('sim_node: command', level, msg, values),
-                    diag.status('sim_node: gear', diag.OK, gear_msg, gear)]
+                    diag.status('sim_node: gear', _GEAR_LEVELS[self.plant.gear_level()],
+                                gear_msg, gear)]
         self.diag_pub.publish(diag.diagnostic_array(_stamp(self.clock.state_ns(self.k)),
                                                     statuses))
 

@@ -19,6 +19,13 @@ owns the simulator, its command subscription, its state publishers and its part 
     sub  <joint_commands_topic> JointState by name: position / velocity / effort at the
                                joint, through each joint's servo drive
 
+Both plants watch the gear torque against the catalog ratings
+(:class:`~swg_actuator.model.ratings.RatingMonitor`, one per joint): the counts and the
+level go into the ``sim_node: gear`` diagnostic (:meth:`GearPlant.gear_level`).  With
+``gear.ratcheting_fault`` a ratcheting event latches the plant's safe state until
+``~/reset``: the single gear gets motor torque 0, the robot's drives all hold (torque and
+velocity commands 0, positions held) and new commands are ignored.
+
 The robot topics are volatile (as joint_state_broadcaster's), so ``ros2 topic echo
 --once`` prints the current state, and deep enough that a reliable recorder that
 stalls for a moment loses nothing; the single-gear state topics keep 5 s of history
@@ -31,6 +38,7 @@ from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
+from swg_actuator.model.ratings import RatingMonitor, ratings_from_values
 from swg_actuator.model.robot_simulator import RobotSimulator
 from swg_actuator.model.joints import (O_EFFORT, O_MOTOR_POSITION, O_MOTOR_TORQUE,
                                        O_MOTOR_VELOCITY, O_POSITION, O_VELOCITY)
@@ -72,6 +80,7 @@ class GearPlant:
 
     def __init__(self, node, values, runtime):
         self.sim = GearSimulator(values, dt=1.0 / runtime['rate'])
+        self.ratings = RatingMonitor(ratings_from_values(self.sim.values))
         self.input_joint = runtime['input_joint']
         output_joint = runtime['output_joint']
         self.configure(runtime)
@@ -100,8 +109,10 @@ class GearPlant:
         self.sim.deflection()
 
     def configure(self, runtime) -> None:
-        """Take the live runtime values (command bound)."""
+        """Take the live runtime values (command bound) and the gear's current ratings."""
         self.max_command = runtime['max_motor_command']
+        v = self.sim.values
+        self.ratings.configure(ratings_from_values(v), v['gear.ratcheting_fault'])
 
     def problems(self) -> bool:
         """Return True if the commands show a fault beyond their age (never, one gear)."""
@@ -137,8 +148,9 @@ class GearPlant:
         self.command = 0.0
 
     def step(self, dt, load) -> None:
-        """Advance one period with the held command."""
-        self.sim.step(self.command, load, dt)
+        """Advance one period with the held command (0 while a ratcheting fault holds)."""
+        self.sim.step(0.0 if self.ratings.faulted else self.command, load, dt)
+        self.ratings.update(self.sim.gear_torque, dt)
 
     def publish(self, sec, nsec, full=True) -> None:
         """Publish the state (``full``: the torque and deflection topics too)."""
@@ -163,10 +175,19 @@ class GearPlant:
     def gear_status(self, values):
         """Return (message, values) of the ``sim_node: gear`` diagnostic."""
         _, de, side = self.sim.deflection()
-        return SIDES[int(side)], {
+        msg = SIDES[int(side)]
+        if self.ratings.ratings.any:
+            msg += '; ' + self.ratings.message()
+        return msg, {
             'contact': SIDES[int(side)], 'contact_side': int(side),
             'elastic_deflection_rad': de, 'gear_torque_Nm': self.sim.gear_torque,
-            'temperature_C': values['temperature'], 'lubricant': values['lubricant']}
+            'temperature_C': values['temperature'], 'lubricant': values['lubricant'],
+            'gear_temperature_C': self.sim.gear_temperature,
+            'loss_power_W': self.sim.loss_power, **self.ratings.counts()}
+
+    def gear_level(self) -> int:
+        """Return the ``sim_node: gear`` level: 0 OK, 1 WARN, 2 ERROR (torque ratings)."""
+        return self.ratings.level
 
     def command_counts(self):
         """Return the plant's command diagnostics values."""
@@ -174,8 +195,9 @@ class GearPlant:
                 'applied_motor_torque_Nm': self.sim.applied_motor_torque}
 
     def reset(self) -> None:
-        """Return the gear to its initial state."""
+        """Return the gear to its initial state; clear the rating counts and a fault."""
         self.sim.reset()
+        self.ratings.reset()
 
 
 class RobotPlant:
@@ -197,6 +219,7 @@ class RobotPlant:
     def __init__(self, node, spec, runtime):
         self.spec = spec
         self.sim = RobotSimulator(spec)
+        self.ratings = [RatingMonitor(ratings_from_values(v)) for v in self.sim.values]
         hw = spec.hardware
         states_topic = runtime['joint_states_topic'] or hw.get('joint_states_topic',
                                                                '/robot_joint_states')
@@ -221,6 +244,8 @@ class RobotPlant:
         self.router.bounds.update(position=runtime['max_position_command'],
                                   velocity=runtime['max_velocity_command'],
                                   effort=runtime['max_effort_command'])
+        for monitor, v in zip(self.ratings, self.sim.values):
+            monitor.configure(ratings_from_values(v), v['gear.ratcheting_fault'])
 
     def problems(self) -> bool:
         """Return True once commands named joints the robot does not have."""
@@ -242,7 +267,9 @@ class RobotPlant:
         return triples or None
 
     def accept(self, triples) -> None:
-        """Hold the commanded values."""
+        """Hold the commanded values (ignored while a ratcheting fault holds)."""
+        if self._faulted():
+            return
         for j, interface, value in triples:
             self.sim.set_command(j, interface, value)
 
@@ -256,7 +283,19 @@ class RobotPlant:
         ``load`` (the single-gear load topic) is not applied: per-joint loads come with
         the rigid-body coupling of the output sides.
         """
+        if self._faulted():
+            self.timeout()
         self.sim.step(dt)
+        out = self.sim.outputs()
+        for j, monitor in enumerate(self.ratings):
+            monitor.update(out[j, O_EFFORT], dt)
+
+    def _faulted(self) -> bool:
+        return any(m.faulted for m in self.ratings)
+
+    def gear_level(self) -> int:
+        """Return the ``sim_node: gear`` level: the worst joint's torque-rating level."""
+        return max(m.level for m in self.ratings)
 
     def publish(self, sec, nsec, full=True) -> None:
         """Publish the joints' and the motors' states."""
@@ -275,10 +314,20 @@ class RobotPlant:
         """Return (message, values) of the ``sim_node: gear`` diagnostic, per joint."""
         out = self.sim.outputs()
         per = {}
+        temps = self.sim.gear_temperatures()
+        worst = ''
         for j, name in enumerate(self.spec.names):
             per[f'{name}.gear_torque_Nm'] = float(out[j, O_EFFORT])
             per[f'{name}.position_rad'] = float(out[j, O_POSITION])
-        return f'{len(self.spec.joints)} joints', per
+            per[f'{name}.gear_temperature_C'] = float(temps[j])
+            counts = self.ratings[j].counts()
+            for key in ('torque_rating_level', 'peak_gear_torque_Nm', 'periods_above_rated',
+                        'repeated_peak_exceedances', 'momentary_peak_events',
+                        'ratcheting_events', 'ratcheting_fault'):
+                per[f'{name}.{key}'] = counts[key]
+            if self.ratings[j].level and not worst:
+                worst = f'; {name}: {self.ratings[j].message()}'
+        return f'{len(self.spec.joints)} joints{worst}', per
 
     def command_counts(self):
         """Return the router's counts and the unknown joint names seen."""
@@ -288,5 +337,7 @@ class RobotPlant:
         return values
 
     def reset(self) -> None:
-        """Return every joint to its initial state, drives holding position."""
+        """Return every joint to its initial state, drives holding position; clear ratings."""
         self.sim.reset()
+        for monitor in self.ratings:
+            monitor.reset()
