@@ -18,6 +18,11 @@ sim_node:
       stiffness_ripple: 0.1
       transmission_error: 0.0002908882086657216
       transmission_error_phase: 0.0
+      rated_torque: 0.0
+      repeated_peak_torque: 0.0
+      momentary_peak_torque: 0.0
+      ratcheting_torque: 0.0
+      ratcheting_fault: false
     motor:
       inertia: 0.00022
       viscous_friction: 0.01
@@ -38,3 +43,7 @@ sim_node:
     damping:
       lubricant_share: 0.1007
       reference_temperature: 20.0
+    thermal:
+      mode: fixed
+      capacity: 500.0
+      resistance: 1.0

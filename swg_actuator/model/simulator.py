@@ -19,13 +19,13 @@ re-mapped so that each stored energy is kept:
 
 Damping, friction, temperature and lubricant only dissipate and are applied
 as they are.
-"""
 
 Heat.  With ``thermal.mode: thermal`` each period's loss (the energy balance of
 the period: the work of the held motor and load torques minus the change of
 stored energy) heats a :class:`~swg_actuator.model.thermal.ThermalNode`, whose
 temperature, not ``temperature`` (then the ambient), sets the lubricant's
 viscosity (:mod:`swg_actuator.model.thermal`).
+"""
 
 import math
 from typing import Any, Dict, Mapping, Optional
@@ -34,8 +34,8 @@ import numpy as np
 
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model.parameters import CHECK_PERIOD, to_vector, validate
-
 from swg_actuator.model.thermal import is_thermal, ThermalNode
+
 __all__ = ['GearSimulator']
 
 
@@ -114,7 +114,6 @@ class GearSimulator:
         self.time += dt
         return self.x
 
-    def reset(self, state=None) -> None:
     def _pack(self, values: Mapping[str, Any]) -> np.ndarray:
         """Pack ``values``; in thermal mode at the gear temperature, not the ambient."""
         if not is_thermal(values):
@@ -129,15 +128,16 @@ class GearSimulator:
             return self.thermal.temperature
         return float(self.values['temperature'])
 
+    def reset(self, state=None) -> None:
         """Return to the initial state (or ``state``) at time zero."""
         self.x = (self.initial_state.copy() if state is None
                   else np.array(state, dtype=float))
         self.time = 0.0
         self.applied_motor_torque = 0.0
-
         self.thermal = ThermalNode(self.values['temperature'])
         self.loss_power = 0.0
         self.p = self._pack(self.values)
+
     def set_parameters(self, changes: Mapping[str, Any]) -> Dict[str, Any]:
         """Validate and apply ``changes``; re-map the state to keep stored energy.
 
