@@ -42,6 +42,9 @@ _LIVE = ('excitation_frequency', 'window_periods', 'ratio')
 class AnalyzerNode(Node):
     """Recorder and online loop analyzer (see module docstring)."""
 
+    #: What ``--help`` lists.
+    SCHEMAS = (ANALYZER_NODE_SCHEMA,)
+
     def __init__(self):
         super().__init__('analyzer_node')
         self.params = SchemaParameters(self, (ANALYZER_NODE_SCHEMA,), check=self._check,

@@ -34,6 +34,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from swg_actuator.control.drive import DRIVE_SCHEMA
 from swg_actuator.loop.step_clock import StepClock
 from swg_actuator.loop.supervision import CommandWatch, LoopMonitor
 from swg_actuator.model import parameters as gear_parameters
@@ -72,6 +73,11 @@ def _load_robot(description: str):
 
 class SimNode(Node):
     """ROS wiring around one plant: a gear or a robot (see module docstring)."""
+
+    #: What ``--help`` lists: the single-gear physics and the runtime parameters (in the
+    #: robot layout every gear and drive parameter exists per joint, ``<joint>.gear.*``,
+    #: ``<joint>.drive.*``).
+    SCHEMAS = (GEAR_SCHEMA, DRIVE_SCHEMA, SIM_NODE_SCHEMA)
 
     def __init__(self):
         super().__init__('sim_node')
