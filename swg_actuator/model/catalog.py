@@ -21,8 +21,8 @@ K in units of 10⁴ N·m/rad; inertias in 10⁻⁴ kg·m².
 import math
 from typing import Any, Dict, Tuple
 
-__all__ = ['CATALOG_PRESETS', 'PUBLISHED_TORSION', 'preset_values', 'preset_names',
-           'torsion_angle']
+__all__ = ['CATALOG_PRESETS', 'PUBLISHED_TORSION', 'PUBLISHED_EFFICIENCY', 'preset_values',
+           'preset_names', 'torsion_angle']
 
 _ARCMIN = math.pi / 10800.0
 _E4 = 1.0e4     # catalog stiffness unit: 10⁴ N·m/rad
@@ -86,6 +86,18 @@ PUBLISHED_TORSION: Dict[str, Tuple[float, float]] = {
     'csf_25_100': (1.5 * _ARCMIN, 3.9 * _ARCMIN),
     'csf_32_100': (1.5 * _ARCMIN, 4.0 * _ARCMIN),
 }
+
+
+#: Efficiency at rated torque the catalog plots for CSF/CSG sizes 17–65, ratio 80 and 100,
+#: grease lubrication (Graph 135-6, read on the grid to 1 %; docs/catalog.md, S8):
+#: (ambient °C, input speed rpm, efficiency).  The lubricant's no-load torque law is
+#: calibrated on these (swg_actuator.model.lubricant.fit_catalog_efficiency).
+PUBLISHED_EFFICIENCY: Tuple[Tuple[float, float, float], ...] = tuple(
+    (t, n, eta)
+    for t, row in ((-10.0, (0.63, 0.53, 0.42, 0.34)), (0.0, (0.72, 0.65, 0.56, 0.47)),
+                   (10.0, (0.78, 0.73, 0.66, 0.59)), (20.0, (0.81, 0.77, 0.72, 0.66)),
+                   (30.0, (0.83, 0.81, 0.77, 0.72)), (40.0, (0.84, 0.83, 0.79, 0.76)))
+    for n, eta in zip((500.0, 1000.0, 2000.0, 3500.0), row))
 
 
 def _all_presets() -> Dict[str, Dict[str, Any]]:
