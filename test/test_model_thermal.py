@@ -98,3 +98,23 @@ def test_entering_the_thermal_mode_live_starts_from_the_gear_temperature():
     assert sim.p[dyn.P_C] == pytest.approx(ref['C'], rel=1e-12)
     sim.reset()
     assert sim.gear_temperature == 25.0                  # reset: gear at the ambient
+
+
+def test_robot_joint_heats_to_losses_times_resistance():
+    # One joint in torque mode (CST: T_m = T_cmd/i), steady spin, τ = 2 s: after 40 s the
+    # rise is P·R_th with P = T_m·ω_m, the power put in at the motor (sampled loss, 1 %).
+    from swg_actuator.model.robot_simulator import RobotSimulator
+    from swg_actuator.robot.spec import single_joint_robot
+    r_th = 2.0
+    spec = single_joint_robot({'thermal.mode': 'thermal', 'gear.backlash': 0.0,
+                               'thermal.capacity': 1.0, 'thermal.resistance': r_th},
+                              command_interfaces=('effort',))
+    sim = RobotSimulator(spec)
+    sim.set_command(0, 'effort', 40.0)
+    for _ in range(40000):
+        sim.step(1e-3)
+    out = sim.outputs()
+    p_in = out[0, 5] * out[0, 4]                 # T_m applied · ω_m
+    rise = sim.gear_temperatures()[0] - 20.0
+    assert rise > 10.0
+    assert rise == pytest.approx(p_in * r_th, rel=0.01)
