@@ -16,8 +16,17 @@ sim_node:
       hysteresis_torque: 0.0
       hysteresis_stiffness: 100000.0
       stiffness_ripple: 0.0
+      stiffness_ripple_phase: 0.0
+      stiffness_ripple_1x: 0.0
+      stiffness_ripple_1x_phase: 0.0
+      stiffness_ripple_output: 0.0
+      stiffness_ripple_output_phase: 0.0
       transmission_error: 0.0
       transmission_error_phase: 0.0
+      transmission_error_1x: 0.0
+      transmission_error_1x_phase: 0.0
+      transmission_error_output: 0.0
+      transmission_error_output_phase: 0.0
       rated_torque: 0.0
       repeated_peak_torque: 0.0
       momentary_peak_torque: 0.0

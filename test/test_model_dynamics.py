@@ -2,20 +2,20 @@
 
 Specification:
 
-* Frequency response.  With no backlash the two-mass model is linear as long
-  as the contact law stays in its DAMPED mode (T_g = K·Δe + C·dΔe/dt), and
-  then, with c_i = c_o = 0 and T_i = i·T_m::
+* Frequency response.  With no backlash (2β ≤ 1e-10 rad, Modelica
+  ElastoBacklash's rule) the mesh is a plain spring-damper
+  T_g = K·Δ + C·dΔ/dt through Δ = 0, so the two-mass model is linear at
+  every C, and then, with c_i = c_o = 0 and T_i = i·T_m::
 
       θ_o/T_i = (Cs + K) / (s·[(J_i s + f_i)(J_o s + f_o)·s + (Cs + K)(J_i s + f_i + J_o s + f_o)])
 
   The simulated open-loop response to a sine motor torque (held per period,
   so the analytic side carries the zero-order-hold factor
   (1 − e^{−jωT})/(jωT)) matches it within 0.05 dB and 0.1° at seven
-  frequencies around the 32.7 Hz mesh resonance.  Two set-ups keep the law
-  linear: C = 0 (the damper term vanishes, the law is exactly K·Δ on both
-  flanks), and C = 5 N·m·s/rad with a 50 N·m preload (load torque balanced by
-  a motor-torque bias), which keeps |C·dΔ/dt| < K·Δe so the Modelica limiter
-  never acts; the run asserts that.
+  frequencies around the 32.7 Hz mesh resonance, for C = 0, 1, 5, 20 and
+  100 N·m·s/rad oscillating through Δ = 0 (before the rule the damper
+  limiter acted there: +0.42 dB, −1.94° near resonance at C = 5), and for
+  C = 5 with a 50 N·m load torque balanced by a motor-torque bias.
 * Free vibration: without damping the mesh oscillates at
   ω_n = √(K(J_i + J_o)/(J_i·J_o)) within 0.1 %.
 * Passivity: without input, damping and friction the stored energy drifts by
@@ -73,8 +73,9 @@ def _measured(values, period_samples, amplitude, bias, load, settle, state):
     return omega, measured, tr
 
 
-@pytest.mark.parametrize('damping,load,settle', [(0.0, 0.0, 6.0), (5.0, 50.0, 2.5)],
-                         ids=['C=0', 'C=5-preloaded'])
+@pytest.mark.parametrize('damping,load,settle', [
+    (0.0, 0.0, 6.0), (1.0, 0.0, 6.0), (5.0, 0.0, 2.5), (20.0, 0.0, 2.5), (100.0, 0.0, 2.5),
+    (5.0, 50.0, 2.5)], ids=['C=0', 'C=1', 'C=5', 'C=20', 'C=100', 'C=5-preloaded'])
 def test_frequency_response_matches_two_mass_transfer_function(damping, load, settle):
     values = preset('article_nominal', **{'gear.backlash': 0.0, 'gear.mesh_damping': damping})
     k = values['gear.stiffness']
@@ -88,8 +89,8 @@ def test_frequency_response_matches_two_mass_transfer_function(damping, load, se
         deg = math.degrees(np.angle(g_sim / g_ref))
         assert abs(db) <= 0.05, f'{omega / 2 / math.pi:.2f} Hz: {db:.4f} dB'
         assert abs(deg) <= 0.1, f'{omega / 2 / math.pi:.2f} Hz: {deg:.4f}°'
-        if damping > 0.0:
-            # Linear premise: DAMPED everywhere, i.e. |C·dΔ/dt| < K·Δe on the + flank.
+        if load > 0.0:
+            # Loaded: DAMPED everywhere, i.e. |C·dΔ/dt| < K·Δe on the + flank.
             ddelta = tr.motor_velocity / RATIO - tr.output_velocity
             tc = k * tr.elastic_deflection
             assert (tr.contact == 1).all()
@@ -132,7 +133,10 @@ def test_energy_is_conserved_without_losses(backlash):
     for _ in range(10000):
         sim.step(0.0, 0.0, 1e-3)
         worst = max(worst, abs(sim.energy() / e0 - 1.0))
-    assert sim.stats[1] > 100              # many flank changes located
+    if backlash > 0.0:
+        assert sim.stats[1] > 100          # many flank changes located
+    else:
+        assert sim.stats[1] == 0           # zero backlash: one spring, no regime change
     assert worst <= 1e-5
 
 

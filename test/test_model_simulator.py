@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from swg_actuator.model import dynamics as dyn
-from swg_actuator.model.parameters import preset
+from swg_actuator.model.parameters import ARCMIN, preset
 from swg_actuator.model.simulator import GearSimulator
 from swg_actuator.schema import ParameterError
 
@@ -52,6 +52,14 @@ ENERGY_KEEPING = [
     ('catalog_piecewise', {'gear.stiffness': 2.0e4, 'gear.stiffness_k1': 3.0e3}),
     ('catalog_piecewise', {'gear.ratio': 50.0}),
     ('catalog_piecewise', {'gear.backlash': 5e-3}),
+    # Mesh harmonics: U = g(θ_m, θ_o)·W(Δe) changes at a fixed state.
+    ('catalog_piecewise', {'gear.stiffness_ripple': 0.3}),
+    ('catalog_piecewise', {'gear.transmission_error': 3.0 * ARCMIN}),
+    ('catalog_piecewise', {'gear.transmission_error_phase': 2.0}),
+    ('article_nominal', {'gear.transmission_error_1x': 2.0 * ARCMIN}),
+    ('article_nominal', {'gear.stiffness_ripple_1x': 0.2, 'gear.stiffness_ripple_1x_phase': 1.0}),
+    ('article_nominal', {'gear.transmission_error_output': 2.0 * ARCMIN,
+                         'gear.stiffness_ripple_output': 0.2}),
 ]
 DISSIPATIVE = [
     ('article_nominal', {'gear.mesh_damping': 50.0}),
@@ -124,3 +132,26 @@ def test_refused_change_leaves_simulator_unchanged():
     np.testing.assert_array_equal(sim.p, snapshot[1])
     np.testing.assert_array_equal(sim.x, snapshot[2])
     assert sim.time == snapshot[3]
+
+
+@pytest.mark.parametrize('change', [
+    {'gear.stiffness_ripple': 0.4}, {'gear.stiffness_ripple': 0.0},
+    {'gear.transmission_error': 3.0 * ARCMIN}, {'gear.transmission_error': 0.0},
+    {'gear.stiffness_ripple_output': 0.3, 'gear.transmission_error_1x': 2.0 * ARCMIN}],
+    ids=['ripple-up', 'ripple-off', 'te-up', 'te-off', 'output-ripple-and-te-1x'])
+def test_live_harmonic_change_keeps_the_mesh_potential(change):
+    # Teeth loaded on the + flank, the wave generator at an arbitrary angle:
+    # a new ripple or transmission-error amplitude moves θ_i so that
+    # U = g·W(Δe) is the same; the speeds and θ_o are untouched.
+    sim = GearSimulator(preset('catalog_piecewise', **{'gear.backlash': 8.0 * ARCMIN}))
+    for k in range(300):
+        sim.step(1.0, 0.0, DT)
+    before = sim.x.copy()
+    u_before = dyn.mesh_potential(before, sim.p)
+    assert dyn.deflection(before, sim.p)[2] == 1 and u_before > 0.0
+    sim.set_parameters(change)
+    u_after = dyn.mesh_potential(sim.x, sim.p)
+    assert abs(u_after - u_before) <= 1e-12 * u_before
+    assert dyn.deflection(sim.x, sim.p)[2] == 1
+    np.testing.assert_array_equal(sim.x[[dyn.X_WI, dyn.X_TO, dyn.X_WO, dyn.X_Z]],
+                                  before[[dyn.X_WI, dyn.X_TO, dyn.X_WO, dyn.X_Z]])

@@ -59,7 +59,8 @@ from swg_actuator import jit_cache
 jit_cache.configure()  # before any @njit: a cache per kernel version
 
 __all__ = ['N_STATE', 'N_PARAMS', 'N_STATS', 'PARAM_NAMES', 'advance', 'derive', 'rhs_auto',
-           'classify', 'mesh_torque', 'deflection', 'mechanical_energy', 'substeps_for',
+           'classify', 'mesh_torque', 'deflection', 'mesh_potential', 'mechanical_energy',
+           'dissipated_power', 'substeps_for', 'BACKLASH_EPS',
            'max_substeps', 'rate_terms', 'substep_rate', 'SUBSTEP_CFL', 'STABILITY_CFL',
            'EVENT_TOL', 'MAX_SUBSTEP_RATE']
 
@@ -70,24 +71,29 @@ N_STATE = 5
 #: Packed parameter layout (all output-referred, SI): the one owner of the order.
 #: Entry k is named ``PARAM_NAMES[k]`` and indexed by ``P_<NAME>`` (upper case).
 #: ``parameters.to_vector`` fills the entries up to ``tlim``; :func:`derive`
-#: fills the last four (reciprocal inertias and the state-independent rate
-#: bounds).  Adding an entry: append its name here and its ``P_*`` below (a
-#: count mismatch fails at import, a wrong order ``test_model_parameters``),
-#: fill it in ``to_vector`` and use it in the kernel (and in :func:`derive`'s
-#: rate bounds and :func:`_is_simple` if it changes the stiffness or the model).
+#: fills the rest (reciprocal inertias, the state-independent rate bounds, the
+#: flag "any mesh harmonic on" and the zero-backlash flag).  Adding an entry:
+#: append its name here and its ``P_*`` below (a count mismatch fails at
+#: import, a wrong order ``test_model_parameters``), fill it in
+#: ``to_vector`` and use it in the kernel (and in :func:`derive`'s rate
+#: bounds and :func:`_is_simple` if it changes the stiffness or the model).
 PARAM_NAMES = (
     'ratio', 'ji', 'jo', 'fi', 'fo', 'ci', 'co', 'tci', 'tco', 'static',
     'vst_i', 'vst_o', 'vs_i', 'vs_o', 'k', 'c', 'beta',
     'piecewise', 'k1', 'k2', 't1', 't2', 'th', 'sigma', 'ripple', 'te', 'te_phase',
+    'ripple_phase', 'ripple1', 'ripple1_phase', 'rippleo', 'rippleo_phase',
+    'te1', 'te1_phase', 'teo', 'teo_phase',
     'tlim',
     # Derived by derive().
-    'inv_ji', 'inv_jo', 'omega', 'lambda')
+    'inv_ji', 'inv_jo', 'omega', 'lambda', 'harmonic', 'bonded')
 N_PARAMS = len(PARAM_NAMES)
 (P_RATIO, P_JI, P_JO, P_FI, P_FO, P_CI, P_CO, P_TCI, P_TCO, P_STATIC,
  P_VST_I, P_VST_O, P_VS_I, P_VS_O, P_K, P_C, P_BETA,
  P_PIECEWISE, P_K1, P_K2, P_T1, P_T2, P_TH, P_SIGMA, P_RIPPLE, P_TE, P_TE_PHASE,
+ P_RIPPLE_PHASE, P_RIPPLE1, P_RIPPLE1_PHASE, P_RIPPLEO, P_RIPPLEO_PHASE,
+ P_TE1, P_TE1_PHASE, P_TEO, P_TEO_PHASE,
  P_TLIM,
- P_INV_JI, P_INV_JO, P_OMEGA, P_LAMBDA) = range(N_PARAMS)
+ P_INV_JI, P_INV_JO, P_OMEGA, P_LAMBDA, P_HARMONIC, P_BONDED) = range(N_PARAMS)
 
 # Modes of the contact law.
 FREE, DAMPED, LIMITED, SEPARATING = 0, 1, 2, 3
@@ -122,13 +128,51 @@ N_STATS = 4
 
 
 @njit(cache=True, error_model='numpy')
-def _transmission_error(ti, wi, p):
-    """Kinematic transmission error e_TE(θ_m) and its time derivative (output rad)."""
-    e = p[P_TE]
-    if e == 0.0:
-        return 0.0, 0.0
-    arg = 2.0 * p[P_RATIO] * ti + p[P_TE_PHASE]
-    return e * math.sin(arg), e * math.cos(arg) * 2.0 * p[P_RATIO] * wi
+def _geometry(ti, to, p):
+    """Mesh harmonics at (θ_i, θ_o): (e, a_i, a_o, g, g_m, g_o).
+
+    With θ_m = i·θ_i the wave-generator angle::
+
+        e(θ_m, θ_o) = e₁ sin(θ_m + φ₁) + e₂ sin(2θ_m + φ₂) + e_o sin(θ_o + φ_o)   (rad)
+        g(θ_m, θ_o) = 1 + r₁ cos(θ_m + ψ₁) + r₂ cos(2θ_m + ψ₂) + r_o cos(θ_o + ψ_o)
+
+    a_i = ∂Δ/∂θ_i = 1 − i·∂e/∂θ_m and a_o = −∂Δ/∂θ_o = 1 + ∂e/∂θ_o are the
+    lever factors of the relative angle Δ = θ_i − θ_o − e; g_m = ∂g/∂θ_m and
+    g_o = ∂g/∂θ_o.  Only called with a harmonic on (``P_HARMONIC``): each
+    term is skipped when its amplitude is 0.
+    """
+    m = p[P_RATIO] * ti
+    e = 0.0
+    em = 0.0
+    eo = 0.0
+    g = 1.0
+    gm = 0.0
+    go = 0.0
+    if p[P_TE] != 0.0:
+        arg = 2.0 * m + p[P_TE_PHASE]
+        e += p[P_TE] * math.sin(arg)
+        em += 2.0 * p[P_TE] * math.cos(arg)
+    if p[P_TE1] != 0.0:
+        arg = m + p[P_TE1_PHASE]
+        e += p[P_TE1] * math.sin(arg)
+        em += p[P_TE1] * math.cos(arg)
+    if p[P_TEO] != 0.0:
+        arg = to + p[P_TEO_PHASE]
+        e += p[P_TEO] * math.sin(arg)
+        eo = p[P_TEO] * math.cos(arg)
+    if p[P_RIPPLE] != 0.0:
+        arg = 2.0 * m + p[P_RIPPLE_PHASE]
+        g += p[P_RIPPLE] * math.cos(arg)
+        gm -= 2.0 * p[P_RIPPLE] * math.sin(arg)
+    if p[P_RIPPLE1] != 0.0:
+        arg = m + p[P_RIPPLE1_PHASE]
+        g += p[P_RIPPLE1] * math.cos(arg)
+        gm -= p[P_RIPPLE1] * math.sin(arg)
+    if p[P_RIPPLEO] != 0.0:
+        arg = to + p[P_RIPPLEO_PHASE]
+        g += p[P_RIPPLEO] * math.cos(arg)
+        go = -p[P_RIPPLEO] * math.sin(arg)
+    return e, 1.0 - p[P_RATIO] * em, 1.0 + eo, g, gm, go
 
 
 @njit(cache=True, error_model='numpy')
@@ -146,8 +190,8 @@ def _segment(de, p):
 
 
 @njit(cache=True, error_model='numpy')
-def _elastic(de, seg, ti, p):
-    """Spring torque K(Δe) of the frozen segment ``seg``, with stiffness ripple.
+def _elastic(de, seg, p):
+    """Spring torque k(Δe) of the frozen segment ``seg`` (no ripple), N·m.
 
     Piecewise (catalog) law with φ1 = T1/K1, φ2 = φ1 + (T2 − T1)/K2::
 
@@ -155,27 +199,40 @@ def _elastic(de, seg, ti, p):
         φ1 < |Δe| ≤ φ2:  T1 + K2·(|Δe| − φ1)
         |Δe| > φ2:       T2 + K3·(|Δe| − φ2)       (K3 = gear.stiffness)
 
-    Ripple: the torque is scaled by 1 + r·cos(2θ_m), two stiffness cycles per
-    wave-generator turn (the wave generator turns with the motor).
+    The stiffness ripple g(θ_m, θ_o) multiplies it (:func:`_geometry`).
     """
     if p[P_PIECEWISE] == 0.0:
-        t = p[P_K] * de
-    else:
-        s = 1.0 if de >= 0.0 else -1.0
-        a = abs(de)
-        phi1 = p[P_T1] / p[P_K1]
-        if seg == 0:
-            t = s * p[P_K1] * a
-        elif seg == 1:
-            t = s * (p[P_T1] + p[P_K2] * (a - phi1))
-        else:
-            phi2 = phi1 + (p[P_T2] - p[P_T1]) / p[P_K2]
-            t = s * (p[P_T2] + p[P_K] * (a - phi2))
-    # Early return, not a guarded multiply: LLVM otherwise speculates the
-    # cos() call and computes it on every evaluation (measured: 30 ns of 35).
-    if p[P_RIPPLE] == 0.0:
-        return t
-    return t * (1.0 + p[P_RIPPLE] * math.cos(2.0 * p[P_RATIO] * ti))
+        return p[P_K] * de
+    s = 1.0 if de >= 0.0 else -1.0
+    a = abs(de)
+    phi1 = p[P_T1] / p[P_K1]
+    if seg == 0:
+        return s * p[P_K1] * a
+    if seg == 1:
+        return s * (p[P_T1] + p[P_K2] * (a - phi1))
+    phi2 = phi1 + (p[P_T2] - p[P_T1]) / p[P_K2]
+    return s * (p[P_T2] + p[P_K] * (a - phi2))
+
+
+@njit(cache=True, error_model='numpy')
+def _strain_energy(de, seg, p):
+    """Strain energy W(Δe) = ∫₀^Δe k of the frozen segment ``seg`` (J), W' = :func:`_elastic`.
+
+    Continued past its segment with the segment's own law, so that W' equals
+    the frozen spring torque exactly (the mesh forces are its gradient).
+    """
+    if p[P_PIECEWISE] == 0.0:
+        return 0.5 * p[P_K] * de * de
+    a = abs(de)
+    phi1 = p[P_T1] / p[P_K1]
+    if seg == 0:
+        return 0.5 * p[P_K1] * a * a
+    u1 = 0.5 * p[P_T1] * phi1
+    if seg == 1:
+        return u1 + p[P_T1] * (a - phi1) + 0.5 * p[P_K2] * (a - phi1) ** 2
+    phi2 = phi1 + (p[P_T2] - p[P_T1]) / p[P_K2]
+    return (u1 + 0.5 * (p[P_T1] + p[P_T2]) * (phi2 - phi1)
+            + p[P_T2] * (a - phi2) + 0.5 * p[P_K] * (a - phi2) ** 2)
 
 
 @njit(cache=True, error_model='numpy')
@@ -190,19 +247,31 @@ def _friction(w, tc, static_ratio, v_stribeck, v_stick):
 @njit(cache=True, error_model='numpy')
 def _classify(ti, wi, to, wo, z, p):
     """Regime code and its parts of the scalar state (see :func:`classify`)."""
-    te, dte = _transmission_error(ti, wi, p)
-    delta = ti - to - te
+    g = 1.0
+    if p[P_HARMONIC] == 0.0:
+        delta = ti - to
+    else:
+        e, ai, ao, g, _, _ = _geometry(ti, to, p)
+        delta = ti - to - e
     beta = p[P_BETA]
-    if delta > beta:
+    if p[P_BONDED] != 0.0:
+        side = 1          # zero backlash: one plain spring-damper through Δ = 0
+    elif delta > beta:
         side = 1
     elif delta < -beta:
         side = -1
     else:
         return 0, FREE, 0, 0
     de = delta - side * beta
-    ddelta = wi - wo - dte
+    ddelta = wi - wo if p[P_HARMONIC] == 0.0 else ai * wi - ao * wo
     seg = _segment(de, p)
-    tc = _elastic(de, seg, ti, p) + z
+    hdir = 0
+    if p[P_TH] > 0.0:
+        hdir = 1 if ddelta >= 0.0 else -1
+    if p[P_BONDED] != 0.0:
+        # Modelica's rule for b ≤ 1e-10 rad: no gap, no limiter, T_g = T_c + T_d.
+        return side, DAMPED, seg, hdir
+    tc = g * _elastic(de, seg, p) + z
     td = p[P_C] * ddelta
     # The branches of max(0, T_c + min(T_c, T_d)) (mirrored on the − flank).
     # Separation has two faces: T_c + T_d ≤ 0 with the damper unlimited, and
@@ -219,9 +288,6 @@ def _classify(ti, wi, to, wo, z, p):
             mode = DAMPED if tc + td < 0.0 else SEPARATING
         else:
             mode = LIMITED if tc < 0.0 else SEPARATING
-    hdir = 0
-    if p[P_TH] > 0.0:
-        hdir = 1 if ddelta >= 0.0 else -1
     return side, mode, seg, hdir
 
 
@@ -243,22 +309,41 @@ def _code(side, mode, seg, hdir):
 
 @njit(cache=True, error_model='numpy', inline='always')
 def _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load):
-    """Right-hand side with the regime frozen: (θ̇_i, ω̇_i, θ̇_o, ω̇_o, ż, T_g).
+    """Right-hand side with the regime frozen: (θ̇_i, ω̇_i, θ̇_o, ω̇_o, ż, T_o).
 
-    Scalars in, a tuple out: no array traffic in the innermost loop (an
-    array-writing version measured 3× slower per substep).
+    T_o is the mesh torque on the output shaft.  Mesh forces from the
+    potential U = g·W(Δe) and the contact-law torque T_g on Δ (module
+    docstring): −(a_i·T_g + i·g_m·W) on the input, a_o·T_g − g_o·W on the
+    output.  Scalars in, a tuple out: no array traffic in the innermost loop
+    (an array-writing version measured 3× slower per substep).
     """
-    tg = 0.0
+    t_i = 0.0
+    t_o = 0.0
     dz = 0.0
     if side != 0:
-        te, dte = _transmission_error(ti, wi, p)
-        ddelta = wi - wo - dte
-        de = ti - to - te - side * p[P_BETA]
-        tc = _elastic(de, seg, ti, p) + z
+        if p[P_HARMONIC] == 0.0:
+            de = ti - to - side * p[P_BETA]
+            ddelta = wi - wo
+            tc = _elastic(de, seg, p) + z
+        else:
+            e, ai, ao, g, gm, go = _geometry(ti, to, p)
+            de = ti - to - e - side * p[P_BETA]
+            ddelta = ai * wi - ao * wo
+            tc = g * _elastic(de, seg, p) + z
+        tg = 0.0
         if mode == DAMPED:
             tg = tc + p[P_C] * ddelta
         elif mode == LIMITED:
             tg = 2.0 * tc
+        if p[P_HARMONIC] == 0.0:
+            t_i = tg
+            t_o = tg
+        else:
+            # −∂U/∂θ at fixed Δ: the reaction of the angle-dependent
+            # stiffness (on the motor side at 1× and 2× wave-generator angle).
+            w = _strain_energy(de, seg, p)
+            t_i = ai * tg + p[P_RATIO] * gm * w
+            t_o = ao * tg - go * w
         if p[P_TH] > 0.0:
             # Dahl: dz/dt = σ·dΔ/dt·(1 − sgn(dΔ/dt)·z/T_h), z bounded by ±T_h.
             dz = p[P_SIGMA] * ddelta * (1.0 - hdir * z / p[P_TH])
@@ -268,8 +353,8 @@ def _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load):
     if p[P_TCI] != 0.0 or p[P_TCO] != 0.0:
         fi += _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I])
         fo += _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O])
-    return (wi, (t_in - tg - fi) * p[P_INV_JI], wo, (tg - t_load - fo) * p[P_INV_JO],
-            dz, tg)
+    return (wi, (t_in - t_i - fi) * p[P_INV_JI], wo, (t_o - t_load - fo) * p[P_INV_JO],
+            dz, t_o)
 
 
 @njit(cache=True, error_model='numpy')
@@ -301,7 +386,11 @@ def rhs_auto(x, p, t_in, t_load):
 
 @njit(cache=True, error_model='numpy')
 def mesh_torque(x, p):
-    """Return the transmitted gear torque T_g (N·m at the output) of state ``x``."""
+    """Return the transmitted gear torque T_o (N·m), the mesh torque on the output of ``x``.
+
+    T_o = a_o·T_g − g_o·W: the contact-law torque T_g itself unless an
+    output-angle harmonic is on.
+    """
     ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
     side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
     return _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, 0.0, 0.0)[5]
@@ -309,10 +398,17 @@ def mesh_torque(x, p):
 
 @njit(cache=True, error_model='numpy')
 def deflection(x, p):
-    """Return (Δ, Δe, side): relative angle and elastic deflection in rad, contact flank."""
-    te, _ = _transmission_error(x[X_TI], x[X_WI], p)
-    delta = x[X_TI] - x[X_TO] - te
+    """Return (Δ, Δe, side): relative angle and elastic deflection in rad, contact flank.
+
+    Δ = θ_i − θ_o − e(θ_m, θ_o).  With zero backlash (``P_BONDED``) Δe = Δ
+    and the flank is the sign of Δ (+1 at 0).
+    """
+    delta = x[X_TI] - x[X_TO]
+    if p[P_HARMONIC] != 0.0:
+        delta -= _geometry(x[X_TI], x[X_TO], p)[0]
     beta = p[P_BETA]
+    if p[P_BONDED] != 0.0:
+        return delta, delta, 1 if delta >= 0.0 else -1
     if delta > beta:
         return delta, delta - beta, 1
     if delta < -beta:
@@ -321,29 +417,70 @@ def deflection(x, p):
 
 
 @njit(cache=True, error_model='numpy')
-def mechanical_energy(x, p):
-    """Kinetic + elastic energy (J): ½J_iω_i² + ½J_oω_o² + U(Δe) + ½c_iθ_i² + ½c_oθ_o².
+def mesh_potential(x, p):
+    """Return the mesh potential U = g(θ_m, θ_o)·W(Δe) of state ``x`` (J).
 
-    U is the integral of the (ripple-free) elastic law; z is ignored.
+    W is the strain energy of the elastic law (K1/K2/K3 segments by |Δe|), g
+    the stiffness-ripple factor; 0 in the gap.  The Dahl torque z stores
+    nothing here: its work is counted as dissipated.
     """
     _, de, side = deflection(x, p)
-    u = 0.0
-    if side != 0:
-        if p[P_PIECEWISE] == 0.0:
-            u = 0.5 * p[P_K] * de * de
-        else:
-            a = abs(de)
-            phi1 = p[P_T1] / p[P_K1]
-            phi2 = phi1 + (p[P_T2] - p[P_T1]) / p[P_K2]
-            if a <= phi1:
-                u = 0.5 * p[P_K1] * a * a
-            elif a <= phi2:
-                u = 0.5 * p[P_T1] * phi1 + p[P_T1] * (a - phi1) + 0.5 * p[P_K2] * (a - phi1) ** 2
-            else:
-                u = (0.5 * p[P_T1] * phi1 + 0.5 * (p[P_T1] + p[P_T2]) * (phi2 - phi1)
-                     + p[P_T2] * (a - phi2) + 0.5 * p[P_K] * (a - phi2) ** 2)
-    return (0.5 * p[P_JI] * x[X_WI] ** 2 + 0.5 * p[P_JO] * x[X_WO] ** 2 + u
+    if side == 0:
+        return 0.0
+    u = _strain_energy(de, _segment(de, p), p)
+    if p[P_HARMONIC] != 0.0:
+        u *= _geometry(x[X_TI], x[X_TO], p)[3]
+    return u
+
+
+@njit(cache=True, error_model='numpy')
+def mechanical_energy(x, p):
+    """Kinetic + stored energy (J): ½J_iω_i² + ½J_oω_o² + U + ½c_iθ_i² + ½c_oθ_o².
+
+    U is :func:`mesh_potential` (ripple and transmission error included), so
+    with every loss at 0 and no input this is conserved.
+    """
+    return (0.5 * p[P_JI] * x[X_WI] ** 2 + 0.5 * p[P_JO] * x[X_WO] ** 2 + mesh_potential(x, p)
             + 0.5 * p[P_CI] * x[X_TI] ** 2 + 0.5 * p[P_CO] * x[X_TO] ** 2)
+
+
+@njit(cache=True, error_model='numpy')
+def dissipated_power(x, p, t_in, t_load):
+    """Return (P_in, P_loss): power of the applied torques and of every loss (W).
+
+    P_in = T_i·ω_i − T_l·ω_o; P_loss = (T_g − g·k(Δe))·dΔ/dt (mesh damper,
+    limiter and Dahl torque) + (f_iω_i + F_i)ω_i + (f_oω_o + F_o)ω_o, so
+    that d(:func:`mechanical_energy`)/dt = P_in − P_loss along a trajectory.
+    """
+    ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
+    side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
+    loss = ((p[P_FI] * wi + _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I])) * wi
+            + (p[P_FO] * wo + _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O])) * wo)
+    if side != 0:
+        e, ai, ao, g = 0.0, 1.0, 1.0, 1.0
+        if p[P_HARMONIC] != 0.0:
+            e, ai, ao, g, _, _ = _geometry(ti, to, p)
+        de = ti - to - e - side * p[P_BETA]
+        ddelta = ai * wi - ao * wo
+        tc = g * _elastic(de, seg, p) + z
+        tg = 0.0
+        if mode == DAMPED:
+            tg = tc + p[P_C] * ddelta
+        elif mode == LIMITED:
+            tg = 2.0 * tc
+        loss += (tg - (tc - z)) * ddelta
+    return t_in * wi - t_load * wo, loss
+
+
+def _harmonic_bounds(p):
+    """Bounds of the mesh harmonics of a packed vector (:func:`_geometry`).
+
+    Returns (a_max, r_sum): the largest lever factor max(1 + |i|(2e₂ + e₁),
+    1 + e_o) ≥ |a_i|, |a_o| and the ripple amplitude sum r₂ + r₁ + r_o (so
+    g ≤ 1 + r_sum).
+    """
+    a_max = max(1.0 + abs(p[P_RATIO]) * (2.0 * p[P_TE] + p[P_TE1]), 1.0 + p[P_TEO])
+    return a_max, p[P_RIPPLE] + p[P_RIPPLE1] + p[P_RIPPLEO]
 
 
 def rate_terms(p):
@@ -352,15 +489,17 @@ def rate_terms(p):
     A dict ``{name: (rate, oscillatory)}`` whose oscillatory rates sum to ω
     and whose real rates sum to λ (see :func:`derive`).  The names:
     ``mesh`` √(k_max(1/J_i + 1/J_o)), ``drag_i`` √(c_i/J_i), ``drag_o``
-    √(c_o/J_o), ``damping`` C(1/J_i + 1/J_o), ``friction_i`` (f_i +
+    √(c_o/J_o), ``damping`` C·a_max²(1/J_i + 1/J_o), ``friction_i`` (f_i +
     T_s,i/ω_s,i)/J_i and ``friction_o`` (f_o + T_s,o/ω_s,o)/J_o.  The reciprocal
     inertias must be filled (:func:`derive` does it first).
     """
     kmax = p[P_K]
     if p[P_PIECEWISE] != 0.0:
         kmax = max(kmax, p[P_K1], p[P_K2])
-    kmax *= 2.0 * (1.0 + p[P_RIPPLE])
-    kmax *= (1.0 + 2.0 * abs(p[P_RATIO]) * p[P_TE]) ** 2
+    a_max, r_sum = _harmonic_bounds(p)
+    # ×2 for the LIMITED mode; the ripple scales k, the lever factors a_i, a_o
+    # enter the stiffness seen by each shaft squared.
+    kmax *= 2.0 * (1.0 + r_sum) * a_max ** 2
     if p[P_TH] > 0.0:
         kmax += p[P_SIGMA]
     inv_j = p[P_INV_JI] + p[P_INV_JO]
@@ -368,23 +507,36 @@ def rate_terms(p):
         'mesh': (math.sqrt(kmax * inv_j), True),
         'drag_i': (math.sqrt(p[P_CI] / p[P_JI]), True),
         'drag_o': (math.sqrt(p[P_CO] / p[P_JO]), True),
-        'damping': (p[P_C] * inv_j, False),
+        'damping': (p[P_C] * a_max ** 2 * inv_j, False),
         'friction_i': ((p[P_FI] + p[P_TCI] * p[P_STATIC] / p[P_VS_I]) / p[P_JI], False),
         'friction_o': ((p[P_FO] + p[P_TCO] * p[P_STATIC] / p[P_VS_O]) / p[P_JO], False),
     }
 
 
+#: Total backlash (rad) at or below which the mesh is a plain spring-damper
+#: (Modelica ElastoBacklash's ``bEps``).
+BACKLASH_EPS = 1.0e-10
+
+
 def derive(p):
-    """Fill the derived entries of a packed vector (reciprocals, rate bounds); returns p.
+    """Fill the derived entries of a packed vector (reciprocals, rate bounds, flags); returns p.
 
     Rate bounds (1/s): the oscillatory ω from the stiffest spring (×2 for the
-    LIMITED mode, which doubles it; transmission error steepens the relative
-    angle by up to 1 + 2|i|e_TE) and drag springs; the real λ from damping and
-    the friction slopes at zero speed (T_s/ω_s).  Their parts are
-    :func:`rate_terms`.
+    LIMITED mode, which doubles it; ripple by 1 + Σr, transmission error
+    steepens the relative angle by the lever factor a_max = max(1 +
+    |i|(2e₂ + e₁), 1 + e_o), squared) and drag springs; the real λ from
+    damping (×a_max²) and the friction slopes at zero speed (T_s/ω_s).  Their
+    parts are :func:`rate_terms`.  Flags: ``P_HARMONIC`` (any ripple or
+    transmission-error amplitude on) and ``P_BONDED`` (total backlash 2β ≤
+    BACKLASH_EPS: β is set to 0 and the mesh is one spring-damper).
     """
     p[P_INV_JI] = 1.0 / p[P_JI]
     p[P_INV_JO] = 1.0 / p[P_JO]
+    amplitudes = (p[P_TE], p[P_TE1], p[P_TEO], p[P_RIPPLE], p[P_RIPPLE1], p[P_RIPPLEO])
+    p[P_HARMONIC] = 1.0 if any(a != 0.0 for a in amplitudes) else 0.0
+    p[P_BONDED] = 1.0 if 2.0 * p[P_BETA] <= BACKLASH_EPS else 0.0
+    if p[P_BONDED]:
+        p[P_BETA] = 0.0
     r = {name: rate for name, (rate, _) in rate_terms(p).items()}
     p[P_OMEGA] = r['mesh'] + (r['drag_i'] + r['drag_o'])
     p[P_LAMBDA] = r['damping'] + r['friction_i'] + r['friction_o']
@@ -413,31 +565,72 @@ def max_substeps(h):
 
 
 @njit(cache=True, error_model='numpy')
-def _state_rates(wi, wo, p):
+def _state_rates(ti, wi, to, wo, z, p):
     """Rate bounds (ω, λ) at the state: :func:`derive`'s, plus the parts that grow with it.
 
-    The wave-generator excitation 2|i·ω_i| (ripple, transmission error) adds
-    to ω, the Dahl rate σ·|dΔ/dt|/T_h (the slope ∂ż/∂z of the hysteresis
-    torque, |dΔ/dt| ≤ |ω_i − ω_o| + 2|i|e_TE|ω_i|) to λ.
+    With a mesh harmonic on, ω grows by the excitation frequency 2|i·ω_i| +
+    |ω_o| and by the torque-dependent stiffness of U = g·W(Δe): the second
+    derivatives of e and g times the mesh torque, energy and damper torque
+    (:func:`_harmonic_stiffness`).  With hysteresis on, λ grows by the Dahl
+    rate σ·|dΔ/dt|/T_h (the slope ∂ż/∂z), |dΔ/dt| ≤ a_max(|ω_i| + |ω_o|).
     """
     omega = p[P_OMEGA]
     lam = p[P_LAMBDA]
-    if p[P_RIPPLE] != 0.0 or p[P_TE] != 0.0:
-        omega += 2.0 * abs(p[P_RATIO] * wi)   # wave-generator excitation frequency
+    if p[P_HARMONIC] != 0.0:
+        omega += 2.0 * abs(p[P_RATIO] * wi) + abs(wo)   # excitation frequencies
+        omega += math.sqrt(_harmonic_stiffness(ti, wi, to, wo, z, p)
+                           * (p[P_INV_JI] + p[P_INV_JO]))
     if p[P_TH] > 0.0:
-        rel = abs(wi - wo) + 2.0 * abs(p[P_RATIO] * wi) * p[P_TE]
+        rel = abs(wi - wo)
+        if p[P_HARMONIC] != 0.0:
+            a_max = max(1.0 + abs(p[P_RATIO]) * (2.0 * p[P_TE] + p[P_TE1]), 1.0 + p[P_TEO])
+            rel = a_max * (abs(wi) + abs(wo))
         lam += p[P_SIGMA] * rel / p[P_TH]
     return omega, lam
 
 
 @njit(cache=True, error_model='numpy')
-def _substeps(wi, wo, p, h):
+def _harmonic_stiffness(ti, wi, to, wo, z, p):
+    """Bound of the state-dependent stiffness of the harmonics (N·m/rad), doubled.
+
+    The Hessian of U = g·W(Δe) and the Jacobian of the damper forces a·T_d
+    hold, beyond g·k'·a² (in :func:`derive`), the terms T_g·∂a/∂θ,
+    2·k·a·∂g/∂θ, W·∂²g/∂θ² and C·a·ω·∂a/∂θ.  With the amplitude sums
+    e_mm = 4e₂ + e₁, g_m = 2r₂ + r₁, g_mm = 4r₂ + r₁ (per θ_m) and e_o, r_o
+    (per θ_o), each is bounded from the state at the start of the call; the
+    sum is doubled for the change over one call.
+    """
+    i = abs(p[P_RATIO])
+    a_max = max(1.0 + i * (2.0 * p[P_TE] + p[P_TE1]), 1.0 + p[P_TEO])
+    r_sum = p[P_RIPPLE] + p[P_RIPPLE1] + p[P_RIPPLEO]
+    delta = ti - to - _geometry(ti, to, p)[0]
+    beta = p[P_BETA]
+    tau = 0.0
+    w = 0.0
+    if p[P_BONDED] != 0.0 or abs(delta) > beta:
+        de = delta if p[P_BONDED] != 0.0 else delta - math.copysign(beta, delta)
+        seg = _segment(de, p)
+        tau = abs(_elastic(de, seg, p))
+        w = _strain_energy(de, seg, p)
+    tg = 2.0 * ((1.0 + r_sum) * tau + abs(z)) + p[P_C] * a_max * (abs(wi) + abs(wo))
+    emm_i = i * i * (4.0 * p[P_TE] + p[P_TE1])
+    gm_i = i * (2.0 * p[P_RIPPLE] + p[P_RIPPLE1])
+    gmm_i = i * i * (4.0 * p[P_RIPPLE] + p[P_RIPPLE1])
+    ro = p[P_RIPPLEO]
+    k = (tg * (emm_i + p[P_TEO])
+         + 2.0 * a_max * tau * (gm_i + ro) + w * (gmm_i + ro + gm_i * ro)
+         + p[P_C] * a_max * (emm_i * abs(wi) + p[P_TEO] * abs(wo)))
+    return 2.0 * k
+
+
+@njit(cache=True, error_model='numpy')
+def _substeps(ti, wi, to, wo, z, p, h):
     """Return (n, capped): the substep count, bounded by :func:`max_substeps`.
 
     :func:`advance` computes the same inline (a call here measured 5 % of a
     nominal run).
     """
-    omega, lam = _state_rates(wi, wo, p)
+    omega, lam = _state_rates(ti, wi, to, wo, z, p)
     n = h * max(omega / SUBSTEP_CFL, (omega + lam) / STABILITY_CFL)
     # Written so that NaN (from a NaN state or rate) takes the capped branch.
     if n <= min(h * MAX_SUBSTEP_RATE, 1.0e9):
@@ -450,13 +643,14 @@ def substeps_for(x, p, h):
     """Return the number of RK4 substeps :func:`advance` takes for a period ``h`` from ``x``.
 
     n = ⌈h·max(ω/SUBSTEP_CFL, (ω + λ)/STABILITY_CFL)⌉ with the rate bounds
-    ω, λ of :func:`derive`; ω grows by the wave-generator frequency 2|i·ω_i|
-    when ripple or transmission error is on, λ by the Dahl rate
-    σ·|dΔ/dt|/T_h when hysteresis is on.  n is capped at
+    ω, λ of :func:`derive`; ω grows by the excitation frequency 2|i·ω_i| +
+    |ω_o| and the torque-dependent harmonic stiffness when a ripple or
+    transmission-error harmonic is on, λ by the Dahl rate σ·|dΔ/dt|/T_h when
+    hysteresis is on (:func:`_state_rates`).  n is capped at
     :func:`max_substeps` (h): beyond it :func:`advance` steps with the cap
     and counts the call in ``stats[S_CAPPED]``.
     """
-    return _substeps(x[X_WI], x[X_WO], p, h)[0]
+    return _substeps(x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z], p, h)[0]
 
 
 @njit(cache=True, error_model='numpy')
@@ -485,12 +679,12 @@ def _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load, h):
 
 @njit(cache=True, error_model='numpy')
 def _is_simple(p):
-    """Return True for the article's model: linear spring, no TE/ripple/hysteresis/Coulomb.
+    """Return True for the article's model: linear spring, no harmonics/hysteresis/Coulomb.
 
     :func:`advance` then steps with :func:`_rk4_linear`, a specialised copy
     of the frozen-regime RK4 (measured 25 % less time per nominal run).
     """
-    return (p[P_PIECEWISE] == 0.0 and p[P_TE] == 0.0 and p[P_RIPPLE] == 0.0
+    return (p[P_PIECEWISE] == 0.0 and p[P_HARMONIC] == 0.0
             and p[P_TH] == 0.0 and p[P_TCI] == 0.0 and p[P_TCO] == 0.0)
 
 
@@ -579,8 +773,8 @@ def advance(x, p, motor_torque, load_torque, h, stats):
     # when a state-dependent part is on.
     omega = p[P_OMEGA]
     lam = p[P_LAMBDA]
-    if p[P_RIPPLE] != 0.0 or p[P_TE] != 0.0 or p[P_TH] > 0.0:
-        omega, lam = _state_rates(wi, wo, p)
+    if p[P_HARMONIC] != 0.0 or p[P_TH] > 0.0:
+        omega, lam = _state_rates(ti, wi, to, wo, z, p)
     n_f = h * max(omega / SUBSTEP_CFL, (omega + lam) / STABILITY_CFL)
     if n_f <= min(h * MAX_SUBSTEP_RATE, 1.0e9):       # false for NaN as well
         n = max(1, int(math.ceil(n_f)))

@@ -83,16 +83,49 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
               'Dahl hysteresis: initial slope σ of the hysteresis torque',
               symbol='σ', minimum=0.0, maximum=1.0e9, exclusive_min=True),
     ParamSpec('gear.stiffness_ripple', 0.0, '1',
-              'Relative mesh-stiffness variation with the wave-generator angle, two cycles '
-              'per wave-generator turn: K·(1 + r·cos 2θ_m)', symbol='r',
+              'Relative mesh-stiffness variation at two cycles per wave-generator turn: '
+              'the elastic law times 1 + r₂·cos(2θ_m + ψ₂) (θ_m = i·θ_i); the mesh '
+              'potential then reacts on the motor (ripple at 2× wave-generator frequency); '
+              'all ripple amplitudes together at most 0.9', symbol='r₂',
               minimum=0.0, maximum=0.9),
+    ParamSpec('gear.stiffness_ripple_phase', 0.0, 'rad',
+              'Phase ψ₂ of the stiffness ripple at two cycles per wave-generator turn',
+              symbol='ψ₂', minimum=-math.pi, maximum=math.pi),
+    ParamSpec('gear.stiffness_ripple_1x', 0.0, '1',
+              'Relative mesh-stiffness variation at one cycle per wave-generator turn: '
+              'r₁·cos(θ_m + ψ₁) (wave-generator eccentricity)', symbol='r₁',
+              minimum=0.0, maximum=0.9),
+    ParamSpec('gear.stiffness_ripple_1x_phase', 0.0, 'rad',
+              'Phase ψ₁ of the stiffness ripple at one cycle per wave-generator turn',
+              symbol='ψ₁', minimum=-math.pi, maximum=math.pi),
+    ParamSpec('gear.stiffness_ripple_output', 0.0, '1',
+              'Relative mesh-stiffness variation at one cycle per output turn: '
+              'r_o·cos(θ_o + ψ_o) (circular-spline runout)', symbol='r_o',
+              minimum=0.0, maximum=0.9),
+    ParamSpec('gear.stiffness_ripple_output_phase', 0.0, 'rad',
+              'Phase ψ_o of the stiffness ripple at one cycle per output turn',
+              symbol='ψ_o', minimum=-math.pi, maximum=math.pi),
     ParamSpec('gear.transmission_error', 0.0, 'rad',
-              'Amplitude of the kinematic transmission error at two cycles per '
-              'wave-generator turn (output-referred)', symbol='e_TE',
+              'Kinematic transmission error at two cycles per wave-generator turn, '
+              'e₂·sin(2θ_m + φ₂) at the output, subtracted from the relative angle; '
+              '|i|·(2e₂ + e₁) at most 0.5', symbol='e₂',
               minimum=0.0, maximum=0.01),
     ParamSpec('gear.transmission_error_phase', 0.0, 'rad',
-              'Phase of the kinematic transmission error', minimum=-math.pi,
-              maximum=math.pi),
+              'Phase φ₂ of the transmission error at two cycles per wave-generator turn',
+              symbol='φ₂', minimum=-math.pi, maximum=math.pi),
+    ParamSpec('gear.transmission_error_1x', 0.0, 'rad',
+              'Kinematic transmission error at one cycle per wave-generator turn, '
+              'e₁·sin(θ_m + φ₁) at the output', symbol='e₁', minimum=0.0, maximum=0.01),
+    ParamSpec('gear.transmission_error_1x_phase', 0.0, 'rad',
+              'Phase φ₁ of the transmission error at one cycle per wave-generator turn',
+              symbol='φ₁', minimum=-math.pi, maximum=math.pi),
+    ParamSpec('gear.transmission_error_output', 0.0, 'rad',
+              'Kinematic transmission error at one cycle per output turn, '
+              'e_o·sin(θ_o + φ_o) (circular-spline runout)', symbol='e_o',
+              minimum=0.0, maximum=0.01),
+    ParamSpec('gear.transmission_error_output_phase', 0.0, 'rad',
+              'Phase φ_o of the transmission error at one cycle per output turn',
+              symbol='φ_o', minimum=-math.pi, maximum=math.pi),
     ParamSpec('motor.inertia', 2.2e-4, 'kg·m²',
               'Motor rotor plus wave-generator inertia at the motor shaft (output-referred '
               'J_i = J_m·i²)', symbol='J_m', minimum=1.0e-9, maximum=100.0),
@@ -224,6 +257,7 @@ def validate(values: Mapping[str, Any], base: Mapping[str, Any] = None,
         raise ParameterError(
             f"gear.limit_torque_t2 = {full['gear.limit_torque_t2']!r} refused: must exceed "
             f"gear.limit_torque_t1 = {full['gear.limit_torque_t1']!r}")
+    _check_harmonics(values, full)
     th, sigma = full['gear.hysteresis_torque'], full['gear.hysteresis_stiffness']
     if 0.0 < th < MIN_DAHL_DEFLECTION * sigma:
         # The Dahl torque saturates over φ_h = T_h/σ; its rate σ|dΔ/dt|/T_h = |dΔ/dt|/φ_h
@@ -239,6 +273,33 @@ def validate(values: Mapping[str, Any], base: Mapping[str, Any] = None,
     check_ratings(full, changed=tuple(values))
     check_steppable(full, dt, changed=tuple(values))
     return full
+
+
+#: Largest sum of the stiffness-ripple amplitudes (the factor g stays ≥ 0.1).
+MAX_RIPPLE_SUM = 0.9
+#: Largest |i|·(2e₂ + e₁): the lever factor a_i = ∂Δ/∂θ_i = 1 − i·∂e/∂θ_m stays ≥ 0.5.
+MAX_TE_SLOPE = 0.5
+_RIPPLES = ('gear.stiffness_ripple', 'gear.stiffness_ripple_1x', 'gear.stiffness_ripple_output')
+_TES = ('gear.transmission_error', 'gear.transmission_error_1x', 'gear.ratio')
+
+
+def _check_harmonics(values: Mapping[str, Any], full: Mapping[str, Any]) -> None:
+    """Refuse mesh harmonics whose ripple factor or lever factor leaves its range."""
+    ripple = sum(full[n] for n in _RIPPLES)
+    if ripple > MAX_RIPPLE_SUM:
+        lead = next((n for n in _RIPPLES if n in values), _RIPPLES[0])
+        raise ParameterError(
+            f'{lead} = {full[lead]!r} refused: the stiffness-ripple amplitudes sum to '
+            f'{ripple:.4g}, allowed at most {MAX_RIPPLE_SUM:g} (the stiffness must stay '
+            'positive at every wave-generator angle)')
+    slope = abs(full['gear.ratio']) * (2.0 * full['gear.transmission_error']
+                                       + full['gear.transmission_error_1x'])
+    if slope > MAX_TE_SLOPE:
+        lead = next((n for n in _TES if n in values), _TES[0])
+        raise ParameterError(
+            f'{lead} = {full[lead]!r} refused: the transmission error turns the output '
+            f'against the wave generator, |i|·(2e₂ + e₁) = {slope:.4g}, allowed at most '
+            f'{MAX_TE_SLOPE:g} (catalog accuracy is 1–1.5 arcmin peak to peak)')
 
 
 # What each part of the rate bounds (dynamics.rate_terms) is made of, for the
@@ -390,6 +451,15 @@ def to_vector(values: Mapping[str, Any]) -> np.ndarray:
     p[dyn.P_RIPPLE] = values['gear.stiffness_ripple']
     p[dyn.P_TE] = values['gear.transmission_error']
     p[dyn.P_TE_PHASE] = values['gear.transmission_error_phase']
+    p[dyn.P_RIPPLE_PHASE] = values['gear.stiffness_ripple_phase']
+    p[dyn.P_RIPPLE1] = values['gear.stiffness_ripple_1x']
+    p[dyn.P_RIPPLE1_PHASE] = values['gear.stiffness_ripple_1x_phase']
+    p[dyn.P_RIPPLEO] = values['gear.stiffness_ripple_output']
+    p[dyn.P_RIPPLEO_PHASE] = values['gear.stiffness_ripple_output_phase']
+    p[dyn.P_TE1] = values['gear.transmission_error_1x']
+    p[dyn.P_TE1_PHASE] = values['gear.transmission_error_1x_phase']
+    p[dyn.P_TEO] = values['gear.transmission_error_output']
+    p[dyn.P_TEO_PHASE] = values['gear.transmission_error_output_phase']
     p[dyn.P_TLIM] = values['motor.torque_limit']
     return dyn.derive(p)
 

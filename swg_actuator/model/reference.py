@@ -61,14 +61,16 @@ from swg_actuator.control.parameters import (
 from swg_actuator.control.signals import signal_value
 from swg_actuator.model.dynamics import (
     N_STATE, P_BETA, P_C, P_CI, P_CO, P_FI, P_FO, P_JI, P_JO, P_K, P_K1, P_K2,
-    P_PIECEWISE, P_RATIO, P_RIPPLE, P_SIGMA, P_STATIC, P_T1, P_T2, P_TCI, P_TCO,
-    P_TE, P_TE_PHASE, P_TH, P_TLIM, P_VS_I, P_VS_O, P_VST_I, P_VST_O,
+    P_PIECEWISE, P_RATIO, P_RIPPLE, P_RIPPLE1, P_RIPPLE1_PHASE, P_RIPPLE_PHASE, P_RIPPLEO,
+    P_RIPPLEO_PHASE, P_SIGMA, P_STATIC, P_T1, P_T2, P_TCI, P_TCO,
+    P_TE, P_TE1, P_TE1_PHASE, P_TE_PHASE, P_TEO, P_TEO_PHASE, P_TH, P_TLIM, P_VS_I, P_VS_O,
+    P_VST_I, P_VST_O,
     X_TI, X_TO, X_WI, X_WO, X_Z)
 from swg_actuator.model.parameters import to_vector, validate
 
 __all__ = ['RTOL', 'ATOL', 'METHOD', 'FREE', 'DAMPED', 'LIMITED', 'SEPARATING',
-           'regime', 'rhs', 'mesh_torque', 'surfaces', 'integrate_held',
-           'simulate_reference']
+           'regime', 'rhs', 'mesh_torque', 'energy', 'power', 'surfaces', 'integrate_held',
+           'energy_ledger', 'simulate_reference']
 
 #: Default relative and absolute tolerance of the reference integration.
 RTOL = 1e-11
@@ -85,17 +87,46 @@ FREE, DAMPED, LIMITED, SEPARATING = 'free', 'damped', 'limited', 'separating'
 _PROBE = 1e-11
 
 
+def _harmonics(x, p):
+    """Transmission error, stiffness factor and their slopes at the state's angles.
+
+    Returns (e, ∂e/∂θ_m, ∂e/∂θ_o, g, ∂g/∂θ_m, ∂g/∂θ_o) for
+    e = Σ e_k·sin(n_k·θ + φ_k) and g = 1 + Σ r_k·cos(n_k·θ + ψ_k) over the
+    harmonics 2× and 1× of the wave-generator angle θ_m = i·θ_i and 1× of θ_o.
+    """
+    theta_m = p[P_RATIO] * x[X_TI]
+    theta_o = x[X_TO]
+    te = ((p[P_TE], p[P_TE_PHASE], 2.0, theta_m, 'm'),
+          (p[P_TE1], p[P_TE1_PHASE], 1.0, theta_m, 'm'),
+          (p[P_TEO], p[P_TEO_PHASE], 1.0, theta_o, 'o'))
+    ripple = ((p[P_RIPPLE], p[P_RIPPLE_PHASE], 2.0, theta_m, 'm'),
+              (p[P_RIPPLE1], p[P_RIPPLE1_PHASE], 1.0, theta_m, 'm'),
+              (p[P_RIPPLEO], p[P_RIPPLEO_PHASE], 1.0, theta_o, 'o'))
+    e, g = 0.0, 1.0
+    de = {'m': 0.0, 'o': 0.0}
+    dg = {'m': 0.0, 'o': 0.0}
+    for amp, phase, n, angle, var in te:
+        e += amp * math.sin(n * angle + phase)
+        de[var] += amp * n * math.cos(n * angle + phase)
+    for amp, phase, n, angle, var in ripple:
+        g += amp * math.cos(n * angle + phase)
+        dg[var] -= amp * n * math.sin(n * angle + phase)
+    return e, de['m'], de['o'], g, dg['m'], dg['o']
+
+
+def _bonded(p):
+    """Modelica's rule: total backlash 2β ≤ 1e-10 rad makes the mesh a plain spring-damper."""
+    return 2.0 * p[P_BETA] <= 1e-10
+
+
 def _kinematics(x, p):
-    """(Δ, dΔ/dt) with the kinematic transmission error removed (rad, rad/s)."""
-    e = p[P_TE]
-    ti, wi = x[X_TI], x[X_WI]
-    delta = ti - x[X_TO]
-    ddelta = wi - x[X_WO]
-    if e != 0.0:
-        i2 = 2.0 * p[P_RATIO]
-        arg = i2 * ti + p[P_TE_PHASE]
-        delta -= e * math.sin(arg)
-        ddelta -= e * math.cos(arg) * i2 * wi
+    """(Δ, dΔ/dt) with the kinematic transmission error removed (rad, rad/s).
+
+    Δ = θ_i − θ_o − e(iθ_i, θ_o), dΔ/dt = (1 − i·∂e/∂θ_m)·ω_i − (1 + ∂e/∂θ_o)·ω_o.
+    """
+    e, e_m, e_o, _, _, _ = _harmonics(x, p)
+    delta = x[X_TI] - x[X_TO] - e
+    ddelta = (1.0 - p[P_RATIO] * e_m) * x[X_WI] - (1.0 + e_o) * x[X_WO]
     return delta, ddelta
 
 
@@ -105,19 +136,25 @@ def _breakpoints(p):
     return phi1, phi1 + (p[P_T2] - p[P_T1]) / p[P_K2]
 
 
-def _spring(a, seg, ti, p):
-    """Spring torque magnitude for deflection magnitude a ≥ 0 on segment ``seg`` (N·m)."""
+def _law(a, seg, p):
+    """Ripple-free spring torque magnitude k(a) and strain energy W(a) for a ≥ 0 (N·m, J)."""
     if p[P_PIECEWISE] == 0.0:
-        t = p[P_K] * a
-    else:
-        phi1, phi2 = _breakpoints(p)
-        if seg == 0:
-            t = p[P_K1] * a
-        elif seg == 1:
-            t = p[P_T1] + p[P_K2] * (a - phi1)
-        else:
-            t = p[P_T2] + p[P_K] * (a - phi2)
-    return t * (1.0 + p[P_RIPPLE] * math.cos(2.0 * p[P_RATIO] * ti))
+        return p[P_K] * a, 0.5 * p[P_K] * a * a
+    phi1, phi2 = _breakpoints(p)
+    w1 = 0.5 * p[P_T1] * phi1
+    if seg == 0:
+        return p[P_K1] * a, 0.5 * p[P_K1] * a * a
+    if seg == 1:
+        return (p[P_T1] + p[P_K2] * (a - phi1),
+                w1 + p[P_T1] * (a - phi1) + 0.5 * p[P_K2] * (a - phi1) ** 2)
+    w2 = w1 + 0.5 * (p[P_T1] + p[P_T2]) * (phi2 - phi1)
+    return (p[P_T2] + p[P_K] * (a - phi2),
+            w2 + p[P_T2] * (a - phi2) + 0.5 * p[P_K] * (a - phi2) ** 2)
+
+
+def _spring(a, seg, x, p):
+    """Spring torque magnitude g·k(a) for deflection magnitude a ≥ 0 on segment ``seg`` (N·m)."""
+    return _law(a, seg, p)[0] * _harmonics(x, p)[3]
 
 
 def _segment(a, p):
@@ -125,6 +162,23 @@ def _segment(a, p):
         return 0
     phi1, phi2 = _breakpoints(p)
     return 0 if a <= phi1 else (1 if a <= phi2 else 2)
+
+
+def _flank(x, p):
+    """(s, a, sign): flank, deflection magnitude a ≥ 0 and the sign of the spring torque.
+
+    s = 0 in the gap.  Zero backlash: s = +1 always (one regime), a = |Δ| and
+    the torque takes the sign of Δ.
+    """
+    delta, _ = _kinematics(x, p)
+    beta = p[P_BETA]
+    if _bonded(p):
+        return 1, abs(delta), (1.0 if delta >= 0.0 else -1.0)
+    if delta > beta:
+        return 1, delta - beta, 1.0
+    if delta < -beta:
+        return -1, -delta - beta, -1.0
+    return 0, 0.0, 0.0
 
 
 def _friction(w, tc, ratio_static, w_stribeck, w_stick):
@@ -140,19 +194,18 @@ def regime(x, p):
     s = +1/−1 when Δ > β / Δ < −β, else 0 (the gap, mode ``'free'``).  On
     flank s, with u = s·T_c and v = s·T_d: ``'separating'`` if
     u + min(u, v) ≤ 0, else ``'damped'`` if v ≤ u, else ``'limited'``.
+    Zero backlash: (1, ``'damped'``, segment of |Δ|, ·) everywhere.
     The hysteresis direction is sgn(dΔ/dt) (+1 at 0) when T_h > 0, else 0.
     """
-    delta, ddelta = _kinematics(x, p)
-    beta = p[P_BETA]
-    if delta > beta:
-        s = 1
-    elif delta < -beta:
-        s = -1
-    else:
+    _, ddelta = _kinematics(x, p)
+    s, a, sign = _flank(x, p)
+    if s == 0:
         return 0, FREE, 0, 0
-    a = s * (delta - s * beta)
     seg = _segment(a, p)
-    tc = s * _spring(a, seg, x[X_TI], p) + x[X_Z]
+    hdir = 0 if p[P_TH] <= 0.0 else (1 if ddelta >= 0.0 else -1)
+    if _bonded(p):
+        return 1, DAMPED, seg, hdir
+    tc = sign * _spring(a, seg, x, p) + x[X_Z]
     # Flank-signed torques: positive when they push the driven flank.
     u = s * tc
     v = s * p[P_C] * ddelta
@@ -162,23 +215,68 @@ def regime(x, p):
         mode = DAMPED
     else:
         mode = LIMITED
-    hdir = 0 if p[P_TH] <= 0.0 else (1 if ddelta >= 0.0 else -1)
     return s, mode, seg, hdir
 
 
+def _contact(x, p, reg):
+    """(T_g, T_c, a, sign, dΔ/dt) of the frozen regime: contact-law torque on Δ and parts."""
+    s, mode, seg, _ = reg
+    _, ddelta = _kinematics(x, p)
+    if s == 0:
+        return 0.0, 0.0, 0.0, 0.0, ddelta
+    delta, _ = _kinematics(x, p)
+    if _bonded(p):
+        a, sign = abs(delta), (1.0 if delta >= 0.0 else -1.0)
+    else:
+        # Frozen flank: s·Δe may turn negative past contact end; continued as is.
+        a, sign = s * (delta - s * p[P_BETA]), float(s)
+    tc = sign * _spring(a, seg, x, p) + x[X_Z]
+    tg = 0.0
+    if mode == DAMPED:
+        tg = tc + p[P_C] * ddelta
+    elif mode == LIMITED:
+        tg = 2.0 * tc
+    return tg, tc, a, sign, ddelta
+
+
+def _mesh_forces(x, p, reg):
+    """Mesh torques (on the input, on the output) of the frozen regime (N·m).
+
+    U = g·W(Δe) with Δ = θ_i − θ_o − e; the contact-law torque T_g acts on
+    Δ, so by virtual work the input receives −(∂Δ/∂θ_i·T_g + ∂U/∂θ_m·i)|_Δ
+    and the output −(∂Δ/∂θ_o·T_g + ∂U/∂θ_o|_Δ).  Returned with the sign
+    convention of the equations of motion: input −T_in, output +T_out.
+    """
+    tg, _, a, _, _ = _contact(x, p, reg)
+    if reg[0] == 0:
+        return 0.0, 0.0
+    _, e_m, e_o, _, g_m, g_o = _harmonics(x, p)
+    w = _law(a, reg[2], p)[1]
+    i = p[P_RATIO]
+    return (1.0 - i * e_m) * tg + i * g_m * w, (1.0 + e_o) * tg - g_o * w
+
+
 def mesh_torque(x, p):
-    """Return T_g (N·m) by the max/min form of the contact law (no regimes involved)."""
-    delta, ddelta = _kinematics(x, p)
-    beta = p[P_BETA]
-    if abs(delta) <= beta:
+    """Return the mesh torque on the output (N·m), the contact law in its max/min form.
+
+    T_g = max(0, T_c + min(T_c, T_d)) on the + flank (min/max mirrored on
+    the − flank, T_c + T_d with zero backlash), then a_o·T_g − g_o·W.
+    """
+    s, a, sign = _flank(x, p)
+    if s == 0:
         return 0.0
-    s = 1 if delta > beta else -1
-    a = s * (delta - s * beta)
-    tc = s * _spring(a, _segment(a, p), x[X_TI], p) + x[X_Z]
+    _, ddelta = _kinematics(x, p)
+    seg = _segment(a, p)
+    tc = sign * _spring(a, seg, x, p) + x[X_Z]
     td = p[P_C] * ddelta
-    if s > 0:
-        return max(0.0, tc + min(tc, td))
-    return min(0.0, tc + max(tc, td))
+    if _bonded(p):
+        tg = tc + td
+    elif s > 0:
+        tg = max(0.0, tc + min(tc, td))
+    else:
+        tg = min(0.0, tc + max(tc, td))
+    _, _, e_o, _, _, g_o = _harmonics(x, p)
+    return (1.0 + e_o) * tg - g_o * _law(a, seg, p)[1]
 
 
 def rhs(x, p, reg, t_in, t_load):
@@ -200,28 +298,42 @@ def rhs(x, p, reg, t_in, t_load):
     ndarray, shape (5,)
         [ω_i, ω̇_i, ω_o, ω̇_o, ż].
     """
-    s, mode, seg, hdir = reg
-    tg = 0.0
+    s, _, _, hdir = reg
+    m_in, m_out = _mesh_forces(x, p, reg)
     dz = 0.0
-    if s != 0:
-        delta, ddelta = _kinematics(x, p)
-        # Frozen segment: the signed deflection s·Δe may leave its segment's
-        # range; the branch is evaluated as it is, linearly continued.
-        a = s * (delta - s * p[P_BETA])
-        tc = s * _spring(a, seg, x[X_TI], p) + x[X_Z]
-        if mode == DAMPED:
-            tg = tc + p[P_C] * ddelta
-        elif mode == LIMITED:
-            tg = 2.0 * tc
-        if p[P_TH] > 0.0:
-            dz = p[P_SIGMA] * ddelta * (1.0 - hdir * x[X_Z] / p[P_TH])
+    if s != 0 and p[P_TH] > 0.0:
+        _, ddelta = _kinematics(x, p)
+        dz = p[P_SIGMA] * ddelta * (1.0 - hdir * x[X_Z] / p[P_TH])
     wi, wo = x[X_WI], x[X_WO]
     loss_i = (p[P_FI] * wi + p[P_CI] * x[X_TI]
               + _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I]))
     loss_o = (p[P_FO] * wo + p[P_CO] * x[X_TO]
               + _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O]))
-    return np.array([wi, (t_in - tg - loss_i) / p[P_JI],
-                     wo, (tg - t_load - loss_o) / p[P_JO], dz])
+    return np.array([wi, (t_in - m_in - loss_i) / p[P_JI],
+                     wo, (m_out - t_load - loss_o) / p[P_JO], dz])
+
+
+def energy(x, p):
+    """Return the stored energy in J: ½J_iω_i² + ½J_oω_o² + g·W(Δe) + ½c_iθ_i² + ½c_oθ_o²."""
+    s, a, _ = _flank(x, p)
+    u = 0.0 if s == 0 else _law(a, _segment(a, p), p)[1] * _harmonics(x, p)[3]
+    return (0.5 * p[P_JI] * x[X_WI] ** 2 + 0.5 * p[P_JO] * x[X_WO] ** 2 + u
+            + 0.5 * p[P_CI] * x[X_TI] ** 2 + 0.5 * p[P_CO] * x[X_TO] ** 2)
+
+
+def power(x, p, reg, t_in, t_load):
+    """(P_in, P_loss) in W: work rate of the applied torques, and of every loss.
+
+    P_loss = (T_g − g·k)·dΔ/dt (damper, limiter, Dahl torque) + the viscous
+    and Coulomb friction powers; dE/dt = P_in − P_loss for E = :func:`energy`.
+    """
+    tg, tc, _, _, ddelta = _contact(x, p, reg)
+    wi, wo = x[X_WI], x[X_WO]
+    loss = ((p[P_FI] * wi + _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I])) * wi
+            + (p[P_FO] * wo + _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O])) * wo)
+    if reg[0] != 0:
+        loss += (tg - (tc - x[X_Z])) * ddelta
+    return t_in * wi - t_load * wo, loss
 
 
 def surfaces(x, p, reg):
@@ -230,17 +342,21 @@ def surfaces(x, p, reg):
     Returns a list; each entry changes sign where the regime changes (see the
     table in the module docstring).  In the gap: [Δ − β, Δ + β].  On flank s:
     [s·Δe, s·(T_c + T_d), s·T_c, s·(T_c − T_d)] + [s·Δe − φ1, s·Δe − φ2] (piecewise)
-    + [dΔ/dt] (hysteresis).
+    + [dΔ/dt] (hysteresis).  Zero backlash: the breakpoints in |Δ| and dΔ/dt only.
     """
     s, _, seg, _ = reg
     delta, ddelta = _kinematics(x, p)
     beta = p[P_BETA]
     if s == 0:
         return [delta - beta, delta + beta]
-    a = s * (delta - s * beta)
-    tc = s * _spring(a, seg, x[X_TI], p) + x[X_Z]
-    td = p[P_C] * ddelta
-    out = [a, s * (tc + td), s * tc, s * (tc - td)]
+    if _bonded(p):
+        a = abs(delta)
+        out = []
+    else:
+        a = s * (delta - s * beta)
+        tc = s * _spring(a, seg, x, p) + x[X_Z]
+        td = p[P_C] * ddelta
+        out = [a, s * (tc + td), s * tc, s * (tc - td)]
     if p[P_PIECEWISE] != 0.0:
         phi1, phi2 = _breakpoints(p)
         out += [a - phi1, a - phi2]
@@ -289,8 +405,40 @@ def integrate_held(x0, p, t_in, t_load, duration, t_eval=None, method=METHOD,
     events : int
         Number of regime switches located.
     """
-    x = np.array(x0, dtype=float)
-    reg, dirs = _probe(x, p, regime(x, p), t_in, t_load)
+    x, samples, events = _integrate(x0, p, t_in, t_load, duration, t_eval, method, rtol, atol,
+                                    max_events, ledger=False)
+    return x, samples, events
+
+
+def energy_ledger(x0, p, t_in, t_load, duration, method=METHOD, rtol=RTOL, atol=ATOL,
+                  max_events=100000):
+    """Integrate like :func:`integrate_held`, with the input work and the losses alongside.
+
+    The state is extended by W_in = ∫P_in dt and W_loss = ∫P_loss dt
+    (:func:`power`), integrated by the same solver with the same events, so
+    that E(t) − E(0) + W_loss − W_in = 0 up to the solver's tolerance when
+    the mesh forces are the gradient of the stored energy (:func:`energy`).
+
+    Returns
+    -------
+    x : ndarray, shape (5,)
+        State at ``duration``.
+    w_in, w_loss : float
+        Input work and dissipated energy over the interval (J).
+    events : int
+        Number of regime switches located.
+    """
+    y, _, events = _integrate(x0, p, t_in, t_load, duration, None, method, rtol, atol,
+                              max_events, ledger=True)
+    return y[:N_STATE].copy(), y[N_STATE], y[N_STATE + 1], events
+
+
+def _integrate(x0, p, t_in, t_load, duration, t_eval, method, rtol, atol, max_events, ledger):
+    x = np.array(x0, dtype=float)[:N_STATE]
+    if ledger:
+        x = np.concatenate([x, [0.0, 0.0]])
+    n_y = len(x)
+    reg, dirs = _probe(x[:N_STATE], p, regime(x, p), t_in, t_load)
     t = 0.0
     want = None if t_eval is None else np.asarray(t_eval, dtype=float)
     samples = None if want is None else np.empty((len(want), N_STATE))
@@ -304,17 +452,19 @@ def integrate_held(x0, p, t_in, t_load, duration, t_eval=None, method=METHOD,
             # The end time goes last, so the final state is always returned.
             if not len(seg_eval) or seg_eval[-1] < duration:
                 seg_eval = np.append(seg_eval, duration)
-        sol = solve_ivp(rhs_wrapper, (t, duration), x, method=method, rtol=rtol, atol=atol,
-                        events=evs, args=(p, reg, t_in, t_load), t_eval=seg_eval)
+        fun = _ledger_wrapper if ledger else rhs_wrapper
+        sol = solve_ivp(fun, (t, duration), x, method=method, rtol=rtol, atol=atol,
+                        events=evs, args=(p, reg, t_in, t_load), t_eval=seg_eval,
+                        max_step=_max_step(x, p))
         if not sol.success:
             raise RuntimeError(f'reference integration failed at t = {t}: {sol.message}')
         y = sol.y
         if want is not None:
             # Only the t_eval points before a terminal event are returned.
-            y = np.asarray(sol.y, dtype=float).reshape(N_STATE, -1)
+            y = np.asarray(sol.y, dtype=float).reshape(n_y, -1)
             idx = np.nonzero(inside)[0]
             n = min(y.shape[1], len(idx))
-            samples[idx[:n]] = y[:, :n].T
+            samples[idx[:n]] = y[:N_STATE, :n].T
         if sol.status != 1:
             return y[:, -1].copy(), samples, events
         # The earliest of the fired events ends this regime.
@@ -326,14 +476,34 @@ def integrate_held(x0, p, t_in, t_load, duration, t_eval=None, method=METHOD,
         if events > max_events:
             raise RuntimeError(f'more than {max_events} regime switches (chattering?)')
         old = reg
-        reg, dirs = _probe(x, p, old, t_in, t_load)
+        reg, dirs = _probe(x[:N_STATE], p, old, t_in, t_load)
         if reg[0] == 0 and old[0] != 0:
             x[X_Z] = 0.0      # the hysteresis memory is lost when the teeth separate
+
+
+def _max_step(x, p):
+    """Longest solver step (s): 0.1 rad of the fastest mesh harmonic's phase, if any is on.
+
+    Events are found from sign changes between solver steps.  In the gap the
+    motion is smooth and the steps grow long, but the transmission error
+    makes Δ oscillate at up to 2|i·ω_i| + |ω_o|: one long step could cross
+    the flank and come back unseen.
+    """
+    amps = (p[P_TE], p[P_TE1], p[P_TEO], p[P_RIPPLE], p[P_RIPPLE1], p[P_RIPPLEO])
+    if not any(amps):
+        return np.inf
+    rate = 2.0 * abs(p[P_RATIO] * x[X_WI]) + abs(x[X_WO])
+    return np.inf if rate == 0.0 else 0.1 / rate
 
 
 def rhs_wrapper(t, y, p, reg, t_in, t_load):
     """``solve_ivp`` signature of :func:`rhs` (the system is autonomous)."""
     return rhs(y, p, reg, t_in, t_load)
+
+
+def _ledger_wrapper(t, y, p, reg, t_in, t_load):
+    """:func:`rhs` with the input and loss powers appended (for :func:`energy_ledger`)."""
+    return np.concatenate([rhs(y, p, reg, t_in, t_load), power(y, p, reg, t_in, t_load)])
 
 
 def _probe(x, p, reg, t_in, t_load):

@@ -11,9 +11,10 @@ re-mapped so that each stored energy is kept:
 
 * kinetic: ω_new = ω_old·√(J_old/J_new), per inertia (also for a ratio change,
   since J_i = J_m·i²);
-* elastic: the deflection Δe is re-solved from U_new(Δe_new) = U_old(Δe_old)
-  on the same flank, and θ_i solved so that the new relative angle holds
-  under the new parameters (transmission error included);
+* elastic: the mesh potential U = g(θ_m, θ_o)·W(Δe) is kept on the same
+  flank: θ_i is re-solved so that U_new(θ_i', θ_o) = U_old(θ_i, θ_o) under
+  the new parameters (stiffness law, ripple and transmission-error
+  harmonics, their phases and the ratio all change U at a fixed state);
 * backlash: in contact, the elastic deflection is kept (θ_i moves with the
   flank); in the gap, the relative angle is clamped into the new gap.
 
@@ -194,25 +195,18 @@ class GearSimulator:
         return dyn.mesh_torque(self.x, self.p)
 
     def deflection(self):
-        """Return the relative angle Δ = θ_i − θ_o − e_TE, elastic deflection Δe, flank."""
+        """Return the relative angle Δ = θ_i − θ_o − e(θ_m, θ_o), elastic deflection Δe, flank."""
         return dyn.deflection(self.x, self.p)
 
     def energy(self) -> float:
-        """Return the stored mechanical energy in joules."""
+        """Return the stored mechanical energy in joules: kinetic plus mesh potential U."""
         return dyn.mechanical_energy(self.x, self.p)
 
 
-def _elastic_energy(de: float, p: np.ndarray) -> float:
-    x = np.zeros(dyn.N_STATE)
-    x[dyn.X_TI] = p[dyn.P_BETA] + abs(de)
-    # Ripple and transmission error are angle-dependent; evaluate at θ_i's
-    # flank position with both off so only the elastic law counts.
-    # (The drag springs c_i, c_o store ½cθ², not mesh energy: leave them out.)
-    q = p.copy()
-    q[dyn.P_TE] = 0.0
-    q[dyn.P_CI] = 0.0
-    q[dyn.P_CO] = 0.0
-    return dyn.mechanical_energy(x, q)
+def _strain_energy(de: float, p: np.ndarray) -> float:
+    """Strain energy W(|Δe|) of the elastic law (J), no ripple factor."""
+    a = abs(de)
+    return dyn._strain_energy(a, dyn._segment(a, p), p)
 
 
 def _remap_state(x: np.ndarray, old_p: np.ndarray, new_p: np.ndarray) -> np.ndarray:
@@ -221,29 +215,37 @@ def _remap_state(x: np.ndarray, old_p: np.ndarray, new_p: np.ndarray) -> np.ndar
         y[w] = x[w] * math.sqrt(old_p[j] / new_p[j])
     delta, de, side = dyn.deflection(x, old_p)
     beta = new_p[dyn.P_BETA]
+    theta_o = x[dyn.X_TO]
     if side == 0:
         new_delta = min(max(delta, -beta), beta)
-    else:
-        target = _elastic_energy(de, old_p)
-        new_de = _solve_deflection(target, abs(de), new_p)
+        y[dyn.X_TI] = _solve_input_angle(theta_o, new_delta, x[dyn.X_TI], new_p)
+        return y
+    # Keep U = g(θ_m, θ_o)·W(Δe) on the same flank.  g depends on the new θ_i
+    # itself, so W is re-solved from U/g at the latest θ_i until θ_i settles
+    # (the change of g over the shift of θ_i is small: the fixed point contracts).
+    target = dyn.mesh_potential(x, old_p)
+    ti = x[dyn.X_TI]
+    for _ in range(100):
+        g = dyn._geometry(ti, theta_o, new_p)[3]
+        new_de = _solve_deflection(target / g, abs(de), new_p)
         new_delta = side * (beta + new_de)
-    # Δ = θ_i − θ_o − e_TE(θ_i) under the *new* parameters (the transmission
-    # error depends on θ_i and on the ratio), so θ_i is solved, not shifted.
-    y[dyn.X_TI] = _solve_input_angle(x[dyn.X_TO], new_delta, x[dyn.X_TI], new_p)
+        ti_new = _solve_input_angle(theta_o, new_delta, ti, new_p)
+        done = abs(ti_new - ti) <= 1e-15 * max(1.0, abs(ti_new))
+        ti = ti_new
+        if done:
+            break
+    y[dyn.X_TI] = ti
     return y
 
 
 def _solve_input_angle(theta_o: float, delta: float, guess: float, p: np.ndarray) -> float:
-    """θ_i with θ_i − θ_o − e_TE·sin(2iθ_i + φ) = Δ (Newton from ``guess``)."""
-    e = p[dyn.P_TE]
-    if e == 0.0:
+    """θ_i with θ_i − θ_o − e(i·θ_i, θ_o) = Δ (Newton from ``guess``; ∂/∂θ_i = a_i ≥ 0.5)."""
+    if p[dyn.P_HARMONIC] == 0.0:
         return theta_o + delta
-    k2 = 2.0 * p[dyn.P_RATIO]
-    phase = p[dyn.P_TE_PHASE]
     th = guess
     for _ in range(100):
-        arg = k2 * th + phase
-        step = (th - theta_o - e * math.sin(arg) - delta) / (1.0 - e * k2 * math.cos(arg))
+        e, a_i = dyn._geometry(th, theta_o, p)[:2]
+        step = (th - theta_o - e - delta) / a_i
         th -= step
         if abs(step) <= 1e-16 * max(1.0, abs(th)):
             break
@@ -251,15 +253,15 @@ def _solve_input_angle(theta_o: float, delta: float, guess: float, p: np.ndarray
 
 
 def _solve_deflection(target: float, guess: float, p: np.ndarray) -> float:
-    """|Δe| ≥ 0 with elastic energy ``target`` under parameters ``p`` (bisection)."""
+    """|Δe| ≥ 0 with strain energy W = ``target`` under parameters ``p`` (bisection)."""
     if target <= 0.0:
         return 0.0
     lo, hi = 0.0, max(guess, 1e-12)
-    while _elastic_energy(hi, p) < target:
+    while _strain_energy(hi, p) < target:
         hi *= 2.0
     for _ in range(200):
         mid = 0.5 * (lo + hi)
-        if _elastic_energy(mid, p) < target:
+        if _strain_energy(mid, p) < target:
             lo = mid
         else:
             hi = mid
