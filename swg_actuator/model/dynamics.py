@@ -4,17 +4,36 @@ State (output-referred, see :mod:`swg_actuator.model.parameters`)::
 
     x = [θ_i, ω_i, θ_o, ω_o, z]      rad, rad/s, rad, rad/s, N·m (Dahl hysteresis)
 
-Equations (article, eq. 3, plus Coulomb/Stribeck friction)::
+Equations (article, eq. 3, plus Coulomb/Stribeck friction and mesh harmonics)::
 
-    J_i ω̇_i = T_i − T_g − f_i ω_i − c_i θ_i − F_i(ω_i)
-    J_o ω̇_o = T_g − T_l − f_o ω_o − c_o θ_o − F_o(ω_o)
+    J_i ω̇_i = T_i − (a_i·T_g + i·g_m·W) − f_i ω_i − c_i θ_i − F_i(ω_i)
+    J_o ω̇_o = (a_o·T_g − g_o·W) − T_l − f_o ω_o − c_o θ_o − F_o(ω_o)
     F(ω)    = [T_c + (T_s − T_c)·exp(−(ω/ω_st)²)]·tanh(ω/ω_s)
 
-Mesh torque.  With the relative angle Δ = θ_i − θ_o − e_TE(θ_m) and half
-backlash β, the article's dead zone gives the elastic deflection
-Δe = Δ ∓ β outside the gap (0 inside).  With the spring torque
-T_c = K(Δe) + z and the damper torque T_d = C·dΔ/dt, the contact law of
-Modelica's ``Rotational.Components.ElastoBacklash`` is used::
+Mesh potential.  The wave generator turns with the motor, θ_m = i·θ_i.  The
+kinematic transmission error e and the stiffness factor g are harmonics of
+θ_m (1× and 2× per wave-generator turn) and of θ_o (1× per output turn)::
+
+    e = e₁ sin(θ_m + φ₁) + e₂ sin(2θ_m + φ₂) + e_o sin(θ_o + φ_o)          (rad)
+    g = 1 + r₁ cos(θ_m + ψ₁) + r₂ cos(2θ_m + ψ₂) + r_o cos(θ_o + ψ_o)
+    Δ = θ_i − θ_o − e,   Δe = Δ ∓ β outside the gap,   U = g·W(Δe)        (J)
+
+W(Δe) = ∫k is the strain energy of the elastic law k (K, or the catalog
+K1/K2/K3).  The mesh forces are the generalised forces −∂U/∂θ_i, −∂U/∂θ_o
+plus the contact-law torque T_g acting on Δ: with the lever factors
+a_i = ∂Δ/∂θ_i = 1 − i·∂e/∂θ_m, a_o = −∂Δ/∂θ_o = 1 + ∂e/∂θ_o and
+g_m = ∂g/∂θ_m, g_o = ∂g/∂θ_o the input receives −(a_i·T_g + i·g_m·W) and
+the output a_o·T_g − g_o·W (N·m).  Why: a stiffness or an error that
+depends on the wave-generator angle stores energy that depends on it, so
+turning the wave generator costs or returns torque: i·g_m·W and
+(a_i − 1)·T_g are the motor-side torque ripple at 1× and 2× wave-generator
+frequency that real drives show.  Without that reaction the mesh gained
+energy in a lossless free spin (+300 % in 1 s at e₂ = 1′).  Lossless, the
+total ½J_iω_i² + ½J_oω_o² + U (:func:`mechanical_energy`) is conserved.
+
+Contact law.  With the spring torque T_c = g·k(Δe) + z and the damper
+torque T_d = C·dΔ/dt (dΔ/dt = a_i·ω_i − a_o·ω_o, the deflection rate), the
+contact law of Modelica's ``Rotational.Components.ElastoBacklash`` is used::
 
     Δ >  β:  T_g = max(0, T_c + min(T_c, T_d))
     Δ < −β:  T_g = min(0, T_c + max(T_c, T_d))
@@ -26,6 +45,13 @@ Limiting T_d by T_c keeps T_g continuous at contact and the max/min keeps it
 from pulling.  T_g is then a continuous, piecewise-smooth function of the
 state; its kinks are the regime changes below.
 
+Zero backlash.  As in ElastoBacklash, a total backlash 2β ≤ BACKLASH_EPS =
+1e-10 rad is no backlash: β = 0 and T_g = T_c + T_d, one spring-damper
+through Δ = 0 with neither gap nor limiter (``P_BONDED``).  Otherwise the
+limiter acts at every zero crossing of the deflection, and the
+frequency response of a zero-backlash gear missed the linear two-mass one
+by 0.4 dB and 1.6° near resonance (C = 5).
+
 Regimes.  Each state is classified into (contact side, mode, stiffness
 segment, hysteresis direction).  Within one regime the right-hand side is
 smooth, and the kernel evaluates it with the regime *frozen* (each branch
@@ -34,14 +60,16 @@ boundary.  After each substep the regime of the new state is compared with
 the old; if it changed, the switching time is located by bisection on the
 step length to ``EVENT_TOL`` seconds and the step is cut there.
 
-Fast path.  For the article's model (linear spring, no transmission
-error, ripple, hysteresis or Coulomb friction; :func:`_is_simple`) the
+Fast path.  For the article's model (linear spring, no mesh harmonic,
+hysteresis or Coulomb friction; :func:`_is_simple`) the
 substeps use :func:`_rk4_linear`, the same RK4 on a four-line right-hand
 side; every other parameter set uses the general :func:`_rhs`.
 
 Step size.  The substep is chosen from upper bounds of the Jacobian's
-rates: the oscillatory ω (mesh mode √(2K·(1/J_i + 1/J_o)), drag springs,
-stiffness-ripple frequency) and the real λ (damping, friction slopes):
+rates: the oscillatory ω (mesh mode √(2K·(1/J_i + 1/J_o)) scaled by the
+ripple and the lever factors, drag springs, the harmonics' excitation
+frequency and their torque-dependent stiffness) and the real λ (damping,
+friction slopes, Dahl rate):
 h_sub ≤ min(SUBSTEP_CFL/ω, STABILITY_CFL/(ω + λ)).  That resolves the stiff
 mesh mode of any parameter set, at the cost of substeps only where the
 physics is fast.  The work is bounded: at most ⌈h·MAX_SUBSTEP_RATE⌉ substeps
@@ -245,14 +273,27 @@ def _friction(w, tc, static_ratio, v_stribeck, v_stick):
 
 
 @njit(cache=True, error_model='numpy')
-def _classify(ti, wi, to, wo, z, p):
-    """Regime code and its parts of the scalar state (see :func:`classify`)."""
-    g = 1.0
-    if p[P_HARMONIC] == 0.0:
-        delta = ti - to
-    else:
-        e, ai, ao, g, _, _ = _geometry(ti, to, p)
-        delta = ti - to - e
+def _mode(side, tc, td):
+    """Contact mode of the ElastoBacklash law on flank ``side`` for T_c, T_d."""
+    # The branches of max(0, T_c + min(T_c, T_d)) (mirrored on the − flank).
+    # Separation has two faces: T_c + T_d ≤ 0 with the damper unlimited, and
+    # T_c ≤ 0 with it limited; the second is reachable only when the Dahl
+    # torque z outweighs the spring, and without it the LIMITED torque 2·T_c
+    # would pull the teeth together.
+    if side > 0:
+        if td <= tc:
+            return DAMPED if tc + td > 0.0 else SEPARATING
+        return LIMITED if tc > 0.0 else SEPARATING
+    if td >= tc:
+        return DAMPED if tc + td < 0.0 else SEPARATING
+    return LIMITED if tc < 0.0 else SEPARATING
+
+
+@njit(cache=True, error_model='numpy')
+def _classify_mesh(ti, wi, to, wo, z, p):
+    """:func:`_classify` with mesh harmonics or zero backlash (``P_HARMONIC``, ``P_BONDED``)."""
+    e, ai, ao, g, _, _ = _geometry(ti, to, p)
+    delta = ti - to - e
     beta = p[P_BETA]
     if p[P_BONDED] != 0.0:
         side = 1          # zero backlash: one plain spring-damper through Δ = 0
@@ -263,7 +304,7 @@ def _classify(ti, wi, to, wo, z, p):
     else:
         return 0, FREE, 0, 0
     de = delta - side * beta
-    ddelta = wi - wo if p[P_HARMONIC] == 0.0 else ai * wi - ao * wo
+    ddelta = ai * wi - ao * wo
     seg = _segment(de, p)
     hdir = 0
     if p[P_TH] > 0.0:
@@ -271,13 +312,38 @@ def _classify(ti, wi, to, wo, z, p):
     if p[P_BONDED] != 0.0:
         # Modelica's rule for b ≤ 1e-10 rad: no gap, no limiter, T_g = T_c + T_d.
         return side, DAMPED, seg, hdir
-    tc = g * _elastic(de, seg, p) + z
+    return side, _mode(side, g * _elastic(de, seg, p) + z, p[P_C] * ddelta), seg, hdir
+
+
+@njit(cache=True, error_model='numpy')
+def _classify(ti, wi, to, wo, z, p):
+    """Regime code and its parts of the scalar state (see :func:`classify`)."""
+    if p[P_HARMONIC] != 0.0 or p[P_BONDED] != 0.0:
+        return _classify_mesh(ti, wi, to, wo, z, p)
+    return _classify_plain(ti, wi, to, wo, z, p)
+
+
+@njit(cache=True, error_model='numpy')
+def _classify_plain(ti, wi, to, wo, z, p):
+    """:func:`_classify` without mesh harmonics and with backlash.
+
+    :func:`advance` picks it or :func:`_classify_mesh` once per call: the
+    test inside the per-substep classification measured 25 % of a nominal
+    run (it keeps LLVM from inlining the small function).
+    """
+    delta = ti - to
+    beta = p[P_BETA]
+    if delta > beta:
+        side = 1
+    elif delta < -beta:
+        side = -1
+    else:
+        return 0, FREE, 0, 0
+    de = delta - side * beta
+    ddelta = wi - wo
+    seg = _segment(de, p)
+    tc = _elastic(de, seg, p) + z
     td = p[P_C] * ddelta
-    # The branches of max(0, T_c + min(T_c, T_d)) (mirrored on the − flank).
-    # Separation has two faces: T_c + T_d ≤ 0 with the damper unlimited, and
-    # T_c ≤ 0 with it limited; the second is reachable only when the Dahl
-    # torque z outweighs the spring, and without it the LIMITED torque 2·T_c
-    # would pull the teeth together.
     if side > 0:
         if td <= tc:
             mode = DAMPED if tc + td > 0.0 else SEPARATING
@@ -288,6 +354,9 @@ def _classify(ti, wi, to, wo, z, p):
             mode = DAMPED if tc + td < 0.0 else SEPARATING
         else:
             mode = LIMITED if tc < 0.0 else SEPARATING
+    hdir = 0
+    if p[P_TH] > 0.0:
+        hdir = 1 if ddelta >= 0.0 else -1
     return side, mode, seg, hdir
 
 
@@ -783,6 +852,7 @@ def advance(x, p, motor_torque, load_torque, h, stats):
         if stats.shape[0] > S_CAPPED:
             stats[S_CAPPED] += 1
     hs = h / n
+    plain = p[P_HARMONIC] == 0.0 and p[P_BONDED] == 0.0
     side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
     code = _code(side, mode, seg, hdir)
     remaining = h
@@ -797,7 +867,10 @@ def advance(x, p, motor_torque, load_torque, h, stats):
             y = _rk4_linear(ti, wi, to, wo, z, p, side, mode, t_in, load_torque, step)
         else:
             y = _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, load_torque, step)
-        s2, m2, g2, d2 = _classify(y[0], y[1], y[2], y[3], y[4], p)
+        if plain:
+            s2, m2, g2, d2 = _classify_plain(y[0], y[1], y[2], y[3], y[4], p)
+        else:
+            s2, m2, g2, d2 = _classify_mesh(y[0], y[1], y[2], y[3], y[4], p)
         if _code(s2, m2, g2, d2) != code:
             if events < MAX_EVENTS:
                 # Bisection on the step length: the largest step that stays in
@@ -815,7 +888,10 @@ def advance(x, p, motor_torque, load_torque, h, stats):
                     else:
                         ym = _rk4(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in,
                                   load_torque, mid)
-                    sm, mm, gm, dm = _classify(ym[0], ym[1], ym[2], ym[3], ym[4], p)
+                    if plain:
+                        sm, mm, gm, dm = _classify_plain(ym[0], ym[1], ym[2], ym[3], ym[4], p)
+                    else:
+                        sm, mm, gm, dm = _classify_mesh(ym[0], ym[1], ym[2], ym[3], ym[4], p)
                     if _code(sm, mm, gm, dm) == code:
                         lo = mid
                     else:
