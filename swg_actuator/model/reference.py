@@ -5,17 +5,25 @@ written again from the equations, in plain Python/numpy, and shares nothing
 with the numba kernel but the packed parameter layout (``P_*``) and the state
 layout (``X_*``)::
 
-    J_i ω̇_i = T_i − T_g − f_i ω_i − c_i θ_i − F_i(ω_i)
-    J_o ω̇_o = T_g − T_l − f_o ω_o − c_o θ_o − F_o(ω_o)
+    J_i ω̇_i = T_i − M_i − f_i ω_i − c_i θ_i − F_i(ω_i)
+    J_o ω̇_o = M_o − T_l − f_o ω_o − c_o θ_o − F_o(ω_o)
     F(ω)    = [T_c + (T_s − T_c)·exp(−(ω/ω_st)²)]·tanh(ω/ω_s),   T_s = r_s·T_c
-    Δ       = θ_i − θ_o − e_TE·sin(2iθ_i + φ_TE)
+    θ_m     = i·θ_i
+    e       = Σ e_n·sin(nθ_m + φ_n) (n = 1, 2) + e_o·sin(θ_o + φ_o)
+    g       = 1 + Σ r_n·cos(nθ_m + ψ_n) (n = 1, 2) + r_o·cos(θ_o + ψ_o)
+    Δ       = θ_i − θ_o − e
     Δe      = Δ − s·β   on flank s = ±1 (|Δ| > β),  no torque in the gap
-    T_c     = k(Δe)·(1 + r·cos 2iθ_i) + z,   T_d = C·dΔ/dt
+    U       = g·W(Δe),   W = ∫k                (mesh potential)
+    T_c     = g·k(Δe) + z,   T_d = C·dΔ/dt
     T_g     = max(0, T_c + min(T_c, T_d))     (s = +1, Modelica ElastoBacklash)
     T_g     = min(0, T_c + max(T_c, T_d))     (s = −1)
+    T_g     = T_c + T_d                       (total backlash 2β ≤ 1e-10 rad)
+    M_i     = ∂Δ/∂θ_i·T_g + ∂U/∂θ_i|_Δ,   M_o = −∂Δ/∂θ_o·T_g − ∂U/∂θ_o|_Δ
     ż       = σ·dΔ/dt·(1 − sgn(dΔ/dt)·z/T_h)  (Dahl hysteresis, in contact; z = 0 in the gap)
 
 k(Δe) is K·Δe or the catalog law K1/K2/K3 with limit torques T1/T2.
+:func:`energy_ledger` integrates the input work and the losses alongside,
+so that stored + dissipated − input closes (:func:`energy`, :func:`power`).
 
 How it is solved.  The right-hand side is smooth inside a *regime*
 (flank, contact mode, stiffness segment, hysteresis direction) and only
@@ -41,7 +49,9 @@ probe point 10 ps further along the old regime's vector field (one Heun
 step; the located state itself sits on the surface, on either side by
 round-off), and each surface is then watched only for crossings *away* from
 the side the probe is on, so the surface just crossed cannot fire again at
-the restart.
+the restart.  With a mesh harmonic on, the solver step is kept below 0.1 rad
+of its phase: in the gap the motion is smooth and steps grow long, and one
+long step could cross the oscillating flank and come back unseen.
 
 Closed loop.  :func:`simulate_reference` reproduces
 :func:`swg_actuator.scenario.simulate` period by period: at t_k the
@@ -94,6 +104,8 @@ def _harmonics(x, p):
     e = Σ e_k·sin(n_k·θ + φ_k) and g = 1 + Σ r_k·cos(n_k·θ + ψ_k) over the
     harmonics 2× and 1× of the wave-generator angle θ_m = i·θ_i and 1× of θ_o.
     """
+    if not any(p[k] for k in (P_TE, P_TE1, P_TEO, P_RIPPLE, P_RIPPLE1, P_RIPPLEO)):
+        return 0.0, 0.0, 0.0, 1.0, 0.0, 0.0
     theta_m = p[P_RATIO] * x[X_TI]
     theta_o = x[X_TO]
     te = ((p[P_TE], p[P_TE_PHASE], 2.0, theta_m, 'm'),
