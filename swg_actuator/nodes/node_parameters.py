@@ -13,11 +13,11 @@ from typing import Any, Mapping
 from swg_actuator.control.drive import DRIVE_SCHEMA
 from swg_actuator.control.parameters import SETPOINT_SCHEMA
 from swg_actuator.model.parameters import GEAR_SCHEMA
-from swg_actuator.schema import ParamSpec, Schema
+from swg_actuator.schema import ParameterError, ParamSpec, Schema
 
 __all__ = ['SIM_NODE_SCHEMA', 'CONTROLLER_NODE_SCHEMA', 'CONTROLLER_SETPOINT_SCHEMA',
            'SETPOINT_NODE_SCHEMA', 'CLOCK_MODES', 'prefixed', 'joint_schemas',
-           'SIM_RUNTIME_SCHEMA']
+           'SIM_RUNTIME_SCHEMA', 'check_sim_runtime']
 
 #: ``wall``: integrate on the node clock (system time, or /clock with use_sim_time).
 #: ``sim``: sim_node owns the time and publishes /clock itself.
@@ -117,6 +117,17 @@ SIM_RUNTIME_SCHEMA = Schema('sim_node runtime', tuple(
 _SETPOINT_REACH = SETPOINT_SCHEMA['offset'].maximum + SETPOINT_SCHEMA['amplitude'].maximum
 _SETPOINT_SPEED = 100.0 * math.ceil(2.0 * math.pi * SETPOINT_SCHEMA['amplitude'].maximum
                                     * SETPOINT_SCHEMA['frequency'].maximum / 100.0)
+
+
+def check_sim_runtime(values: Mapping[str, Any]) -> None:
+    """Raise ParameterError for sim_node runtime values that cannot go together."""
+    if values['lockstep'] and values['clock_mode'] != 'sim':
+        raise ParameterError('lockstep = True refused: needs clock_mode sim '
+                             '(sim_node must own the clock to wait for commands)')
+    if values['time_scale'] == 0.0 and not values['lockstep']:
+        raise ParameterError('time_scale = 0.0 refused: "as fast as possible" needs '
+                             'lockstep (else nothing paces the loop)')
+
 
 CONTROLLER_NODE_SCHEMA = Schema('controller_node runtime', (
     ParamSpec('trigger', 'joint_states', '',

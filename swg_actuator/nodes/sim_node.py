@@ -35,19 +35,19 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from swg_actuator.control.drive import DRIVE_SCHEMA
+from swg_actuator.loop.live_parameters import LiveParameters
 from swg_actuator.loop.step_clock import StepClock
 from swg_actuator.loop.supervision import CommandWatch, LoopMonitor
-from swg_actuator.model import parameters as gear_parameters
 from swg_actuator.model.parameters import GEAR_SCHEMA
 from swg_actuator.nodes import diagnostics as diag
-from swg_actuator.nodes.node_parameters import (joint_schemas, SIM_NODE_SCHEMA,
-                                                SIM_RUNTIME_SCHEMA)
+from swg_actuator.nodes.node_parameters import (check_sim_runtime, joint_schemas,
+                                                SIM_NODE_SCHEMA, SIM_RUNTIME_SCHEMA)
 from swg_actuator.nodes.polling import LoopThread, precise_sleep_until
 from swg_actuator.nodes.raw_message import RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
 from swg_actuator.nodes.sim_plants import COMMAND_QOS, GearPlant, RobotPlant
-from swg_actuator.robot.spec import split_by_joint, with_joint_values
+from swg_actuator.robot.spec import with_joint_values
 from swg_actuator.schema import ParameterError, Schema
 
 __all__ = ['SimNode', 'main']
@@ -85,6 +85,7 @@ class SimNode(Node):
         layout = Schema('sim_node layout', (SIM_NODE_SCHEMA['robot_description'],))
         description = SchemaParameters(self, (layout,)).values['robot_description']
         self.robot = _load_robot(description) if description else None
+        self.physics = LiveParameters(self.robot)
         physics = ((GEAR_SCHEMA,) if self.robot is None
                    else tuple(joint_schemas(j.name, j.values) for j in self.robot.joints))
         self.params = SchemaParameters(self, physics + (SIM_RUNTIME_SCHEMA,),
@@ -96,6 +97,7 @@ class SimNode(Node):
             self.plant = GearPlant(self, self.params.subset(GEAR_SCHEMA), v)
         else:
             self.robot = with_joint_values(self.robot, v, dt=self.dt)   # start-up -p overrides
+            self.physics = LiveParameters(self.robot)
             self.plant = RobotPlant(self, self.robot, v)
         self.sim = self.plant.sim
         # The loop thread steps the plant while parameter sets and resets arrive on
@@ -168,34 +170,15 @@ class SimNode(Node):
               flush=True)
 
     # -- parameters ---------------------------------------------------------------------
-    def _physics(self, changes):
-        if self.robot is None:
-            gear = {n: x for n, x in changes.items() if n in GEAR_SCHEMA}
-            return {None: gear} if gear else {}
-        return split_by_joint(self.robot, changes)
-
     def _check(self, changes, values):
-        for joint, group in self._physics(changes).items():
-            dt = 1.0 / values['rate']     # the period the gear must be steppable at
-            if joint is None:
-                gear_parameters.validate(group, base={n: values[n] for n in GEAR_SCHEMA.names()},
-                                         dt=dt)
-            elif hasattr(self, 'sim'):      # start-up values are checked by the robot spec
-                self.sim.check_parameters(joint, group, dt=dt)
         merged = dict(values, **changes)
-        if merged['lockstep'] and merged['clock_mode'] != 'sim':
-            raise ParameterError('lockstep = True refused: needs clock_mode sim '
-                                 '(sim_node must own the clock to wait for commands)')
-        if merged['time_scale'] == 0.0 and not merged['lockstep']:
-            raise ParameterError('time_scale = 0.0 refused: "as fast as possible" needs '
-                                 'lockstep (else nothing paces the loop)')
+        self.physics.check(getattr(self, 'sim', None), changes, values, 1.0 / merged['rate'])
+        check_sim_runtime(merged)
 
     def _apply(self, changes):
-        groups = self._physics(changes)
-        for joint, group in groups.items():
-            with self.lock:
-                self.sim.set_parameters(*((group,) if joint is None else (joint, group)))
-        if groups:
+        with self.lock:
+            changed = self.physics.apply(self.sim, changes)
+        if changed:
             # Throttled: a storm of sets must not turn into a storm of log lines.
             self.get_logger().info('physics parameters changed: ' + ', '.join(
                 f'{n}={x}' for n, x in changes.items()), throttle_duration_sec=1.0)
