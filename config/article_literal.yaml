@@ -13,6 +13,7 @@ sim_node:
       limit_torque_t2: 100.0
       mesh_damping: 5.0
       backlash: 0.0023271056693257726
+      preload: 0.0
       hysteresis_torque: 0.0
       hysteresis_stiffness: 100000.0
       stiffness_ripple: 0.0

@@ -132,12 +132,26 @@ def test_motor_side_torque_ripple_at_wave_generator_harmonics(harmonic, n):
                          ids=['te-1arcmin', 'ripple-0.1', 'all'])
 @pytest.mark.parametrize('backlash', [0.0, 8.0 * ARCMIN], ids=['zero-backlash', '8arcmin'])
 def test_lossless_free_spin_conserves_energy(features, backlash):
+    _free_spin(dict(features, **{'gear.backlash': backlash}))
+
+
+@pytest.mark.parametrize('features', [{'gear.preload': 5.0}, dict(ALL_HARMONICS, **{
+    'gear.preload': 5.0, 'gear.stiffness_model': 'piecewise'})], ids=['preload', 'all'])
+def test_lossless_free_spin_conserves_energy_with_preload(features):
+    # 2e-3 rad deflection: the − flank lifts off and touches again every
+    # cycle.  Here the mesh vibration itself carries a share of the energy, and
+    # RK4 at SUBSTEP_CFL damps it by y⁶/72 per substep (docs/numerics.md):
+    # measured 1.25e-6 over 10 s, within the kernel's passivity bound 1e-5.
+    _free_spin(dict(features, **{'gear.backlash': 0.0}), tol=1e-5)
+
+
+def _free_spin(values, tol=1e-6):
     # The motor at 300 rpm, the teeth loaded to 20 N·m, then no input and no
     # losses: the harmonics pump energy between spin and mesh vibration,
     # never create it.  The mesh holds over 5 % of the energy, so the law
     # without the reaction on the wave generator (+12 % mesh energy per
     # second at r = 0.1, +300 % at 1 arcmin) fails here by orders of magnitude.
-    sim = GearSimulator(dict(LOSSLESS, **features, **{'gear.backlash': backlash}))
+    sim = GearSimulator(dict(LOSSLESS, **values))
     w = 300.0 * 2.0 * math.pi / 60.0 / sim.ratio
     sim.reset([sim.p[dyn.P_BETA] + 2e-3, w, 0.0, w, 0.0])
     e0 = sim.energy()
@@ -146,7 +160,7 @@ def test_lossless_free_spin_conserves_energy(features, backlash):
     for _ in range(10000):
         sim.step(0.0, 0.0, 1e-3)
         worst = max(worst, abs(sim.energy() / e0 - 1.0))
-    assert worst <= 1e-6
+    assert worst <= tol
     assert sim.capped_steps == 0
 
 
@@ -174,8 +188,10 @@ def test_energy_ledger_closes_with_every_feature_on():
     assert dyn.mechanical_energy(x, p) == pytest.approx(ref.energy(x, p), rel=1e-13)
 
 
-@pytest.mark.parametrize('features', FEATURES + [{'gear.backlash': 0.0}],
-                         ids=IDS + ['zero-backlash'])
+@pytest.mark.parametrize('features', FEATURES + [
+    {'gear.backlash': 0.0}, {'gear.backlash': 0.0, 'gear.preload': 20.0},
+    dict(ALL_HARMONICS, **{'gear.backlash': 0.0, 'gear.preload': 5.0})],
+    ids=IDS + ['zero-backlash', 'preload', 'preload-and-harmonics'])
 def test_kernel_matches_reference_on_every_mesh_feature(features):
     values = preset('article_nominal', **features)
     sc = Scenario(duration=0.5, dt=1e-3,
@@ -235,3 +251,77 @@ def test_harmonics_that_break_the_mesh_are_refused_in_one_line(change, lead):
     msg = str(exc.value)
     assert msg.startswith(f'{lead} = ') and ' refused: ' in msg and '\n' not in msg
     assert 'allowed at most' in msg
+
+
+# Preload: two-flank contact of a zero-backlash mesh.
+PRELOADED = [('article_nominal', 50.0), ('catalog_piecewise', 20.0), ('catalog_piecewise', 60.0)]
+
+
+@pytest.mark.parametrize('name,tp', [('article_nominal', 50.0)])
+def test_preloaded_torsion_curve(name, tp):
+    # Linear flanks of stiffness K, each preloaded to T_p at δ_p = T_p/K:
+    # T = 2K·Δ for |Δ| ≤ δ_p (both flanks), K·(|Δ| + δ_p)·sgn Δ beyond (lift-off at 2T_p).
+    p = to_vector(preset(name, **{'gear.backlash': 0.0, 'gear.preload': tp,
+                                  'gear.mesh_damping': 0.0}))
+    k = p[dyn.P_K]
+    dp = tp / k
+    assert p[dyn.P_DELTA_P] == pytest.approx(dp, rel=1e-15)
+    for delta in np.linspace(-3 * dp, 3 * dp, 61):
+        x = np.array([delta, 0.0, 0.0, 0.0, 0.0])
+        want = 2 * k * delta if abs(delta) <= dp else k * (abs(delta) + dp) * np.sign(delta)
+        assert dyn.mesh_torque(x, p) == pytest.approx(want, rel=1e-12, abs=1e-9)
+        assert ref.mesh_torque(x, p) == pytest.approx(want, rel=1e-12, abs=1e-9)
+        w = k * delta ** 2 if abs(delta) <= dp else 0.5 * k * (abs(delta) + dp) ** 2 - k * dp ** 2
+        assert dyn.mesh_potential(x, p) == pytest.approx(w, rel=1e-12, abs=1e-15)
+
+
+@pytest.mark.parametrize('name,tp', PRELOADED)
+def test_preloaded_kernel_and_reference_agree_in_every_regime(name, tp):
+    values = preset(name, **dict(ALL_HARMONICS, **{'gear.backlash': 0.0, 'gear.preload': tp}))
+    p = to_vector(values)
+    dp = p[dyn.P_DELTA_P]
+    rng = np.random.default_rng(4)
+    segs = set()
+    for _ in range(1500):
+        x = np.array([0.0, rng.uniform(-30, 30), rng.uniform(-1, 1), rng.uniform(-2, 2),
+                      rng.uniform(-1, 1) * p[dyn.P_TH]])
+        x[dyn.X_TI] = x[dyn.X_TO] + rng.uniform(-4 * dp, 4 * dp)
+        reg = ref.regime(x, p)
+        assert dyn.classify(x, p) == (reg[0], dyn.DAMPED, reg[2], reg[3])
+        segs.add(reg[2])
+        t_in = rng.uniform(-500, 500)
+        want = ref.rhs(x, p, reg, t_in, 5.0)
+        got = dyn.rhs_auto(x, p, t_in, 5.0)
+        scale = np.abs(want) + np.array([1.0, 1.0 / p[dyn.P_JI], 1.0, 1.0 / p[dyn.P_JO], 1.0])
+        np.testing.assert_array_less(np.abs(got - want), 1e-12 * scale, err_msg=str(x))
+        assert dyn.mechanical_energy(x, p) == pytest.approx(ref.energy(x, p), rel=1e-12)
+    # Both flanks engaged, and each lifted in turn.
+    assert {s for s in segs if s % 4 and s // 4} and {s for s in segs if not s % 4}
+    assert {s for s in segs if not s // 4}
+
+
+@pytest.mark.parametrize('damping', [0.0, 5.0, 100.0])
+def test_preloaded_mesh_is_a_linear_spring_damper_of_twice_the_flank_stiffness(damping):
+    # Small motions inside the two-flank zone: the FRF of the two-mass model
+    # with stiffness 2K and damping C.
+    import test_model_dynamics as frf
+    values = preset('article_nominal', **{
+        'gear.backlash': 0.0, 'gear.preload': 100.0, 'gear.mesh_damping': damping})
+    doubled = dict(values, **{'gear.stiffness': 2.0 * values['gear.stiffness']})
+    dp = to_vector(values)[dyn.P_DELTA_P]
+    for n_per in (500, 250, 200):             # 20, 40 (resonance ≈ 46 Hz) and 50 Hz
+        omega, g_sim, tr = frf._measured(values, n_per, amplitude=0.2, bias=0.0, load=0.0,
+                                         settle=6.0, state=[0.0] * 5)
+        g_ref = frf._analytic(doubled, omega)
+        assert abs(20.0 * math.log10(abs(g_sim) / abs(g_ref))) <= 0.05
+        assert abs(math.degrees(np.angle(g_sim / g_ref))) <= 0.1
+        assert np.abs(tr.relative_angle).max() < dp          # never lifted off
+
+
+def test_preload_with_backlash_is_refused_in_one_line():
+    with pytest.raises(ParameterError) as exc:
+        validate({'gear.preload': 20.0}, base=preset('article_nominal'))
+    msg = str(exc.value)
+    assert msg.startswith('gear.preload = 20.0 refused: a preloaded mesh has no backlash')
+    assert '\n' not in msg
+    validate({'gear.preload': 20.0, 'gear.backlash': 0.0}, base=preset('article_nominal'))

@@ -155,3 +155,18 @@ def test_live_harmonic_change_keeps_the_mesh_potential(change):
     assert dyn.deflection(sim.x, sim.p)[2] == 1
     np.testing.assert_array_equal(sim.x[[dyn.X_WI, dyn.X_TO, dyn.X_WO, dyn.X_Z]],
                                   before[[dyn.X_WI, dyn.X_TO, dyn.X_WO, dyn.X_Z]])
+
+
+@pytest.mark.parametrize('change', [{'gear.preload': 50.0}, {'gear.preload': 0.0},
+                                    {'gear.stiffness': 2.0e4}])
+def test_live_preload_change_keeps_the_stored_energy(change):
+    # A preloaded zero-backlash gear: the new two-flank law re-solves θ_i for
+    # the same U (the preload energy 2W(δ_p) is a constant left out of U).
+    values = preset('article_nominal', **{'gear.backlash': 0.0, 'gear.preload': 10.0})
+    sim = GearSimulator(values)
+    _run(sim, 0, 200)
+    e_before = sim.energy()
+    sim.set_parameters(change)
+    assert abs(sim.energy() - e_before) <= 1e-12 * e_before
+    fresh = GearSimulator(sim.values, state=sim.x.copy())
+    np.testing.assert_array_equal(_run(sim, 200, 100), _run(fresh, 200, 100))

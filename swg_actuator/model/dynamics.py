@@ -88,7 +88,7 @@ jit_cache.configure()  # before any @njit: a cache per kernel version
 
 __all__ = ['N_STATE', 'N_PARAMS', 'N_STATS', 'PARAM_NAMES', 'advance', 'derive', 'rhs_auto',
            'classify', 'mesh_torque', 'deflection', 'mesh_potential', 'mechanical_energy',
-           'dissipated_power', 'substeps_for', 'BACKLASH_EPS',
+           'dissipated_power', 'substeps_for', 'preload_deflection', 'BACKLASH_EPS',
            'max_substeps', 'rate_terms', 'substep_rate', 'SUBSTEP_CFL', 'STABILITY_CFL',
            'EVENT_TOL', 'MAX_SUBSTEP_RATE']
 
@@ -100,7 +100,8 @@ N_STATE = 5
 #: Entry k is named ``PARAM_NAMES[k]`` and indexed by ``P_<NAME>`` (upper case).
 #: ``parameters.to_vector`` fills the entries up to ``tlim``; :func:`derive`
 #: fills the rest (reciprocal inertias, the state-independent rate bounds, the
-#: flag "any mesh harmonic on" and the zero-backlash flag).  Adding an entry:
+#: flag "any mesh harmonic on", the zero-backlash flag and the preload
+#: deflection offset δ_p).  Adding an entry:
 #: append its name here and its ``P_*`` below (a count mismatch fails at
 #: import, a wrong order ``test_model_parameters``), fill it in
 #: ``to_vector`` and use it in the kernel (and in :func:`derive`'s rate
@@ -110,18 +111,18 @@ PARAM_NAMES = (
     'vst_i', 'vst_o', 'vs_i', 'vs_o', 'k', 'c', 'beta',
     'piecewise', 'k1', 'k2', 't1', 't2', 'th', 'sigma', 'ripple', 'te', 'te_phase',
     'ripple_phase', 'ripple1', 'ripple1_phase', 'rippleo', 'rippleo_phase',
-    'te1', 'te1_phase', 'teo', 'teo_phase',
+    'te1', 'te1_phase', 'teo', 'teo_phase', 'preload',
     'tlim',
     # Derived by derive().
-    'inv_ji', 'inv_jo', 'omega', 'lambda', 'harmonic', 'bonded')
+    'inv_ji', 'inv_jo', 'omega', 'lambda', 'harmonic', 'bonded', 'delta_p')
 N_PARAMS = len(PARAM_NAMES)
 (P_RATIO, P_JI, P_JO, P_FI, P_FO, P_CI, P_CO, P_TCI, P_TCO, P_STATIC,
  P_VST_I, P_VST_O, P_VS_I, P_VS_O, P_K, P_C, P_BETA,
  P_PIECEWISE, P_K1, P_K2, P_T1, P_T2, P_TH, P_SIGMA, P_RIPPLE, P_TE, P_TE_PHASE,
  P_RIPPLE_PHASE, P_RIPPLE1, P_RIPPLE1_PHASE, P_RIPPLEO, P_RIPPLEO_PHASE,
- P_TE1, P_TE1_PHASE, P_TEO, P_TEO_PHASE,
+ P_TE1, P_TE1_PHASE, P_TEO, P_TEO_PHASE, P_PRELOAD,
  P_TLIM,
- P_INV_JI, P_INV_JO, P_OMEGA, P_LAMBDA, P_HARMONIC, P_BONDED) = range(N_PARAMS)
+ P_INV_JI, P_INV_JO, P_OMEGA, P_LAMBDA, P_HARMONIC, P_BONDED, P_DELTA_P) = range(N_PARAMS)
 
 # Modes of the contact law.
 FREE, DAMPED, LIMITED, SEPARATING = 0, 1, 2, 3
@@ -204,7 +205,7 @@ def _geometry(ti, to, p):
 
 
 @njit(cache=True, error_model='numpy')
-def _segment(de, p):
+def _flank_segment(de, p):
     """Stiffness segment of |Δe| for the piecewise law: 0 (K1), 1 (K2), 2 (K3)."""
     if p[P_PIECEWISE] == 0.0:
         return 0
@@ -218,8 +219,8 @@ def _segment(de, p):
 
 
 @njit(cache=True, error_model='numpy')
-def _elastic(de, seg, p):
-    """Spring torque k(Δe) of the frozen segment ``seg`` (no ripple), N·m.
+def _flank_law(de, seg, p):
+    """Spring torque k(Δe) of one flank on the frozen segment ``seg`` (no ripple), N·m.
 
     Piecewise (catalog) law with φ1 = T1/K1, φ2 = φ1 + (T2 − T1)/K2::
 
@@ -243,8 +244,8 @@ def _elastic(de, seg, p):
 
 
 @njit(cache=True, error_model='numpy')
-def _strain_energy(de, seg, p):
-    """Strain energy W(Δe) = ∫₀^Δe k of the frozen segment ``seg`` (J), W' = :func:`_elastic`.
+def _flank_energy(de, seg, p):
+    """Strain energy W(Δe) = ∫₀^Δe k of one flank, frozen segment ``seg`` (J), W' = k.
 
     Continued past its segment with the segment's own law, so that W' equals
     the frozen spring torque exactly (the mesh forces are its gradient).
@@ -261,6 +262,68 @@ def _strain_energy(de, seg, p):
     phi2 = phi1 + (p[P_T2] - p[P_T1]) / p[P_K2]
     return (u1 + 0.5 * (p[P_T1] + p[P_T2]) * (phi2 - phi1)
             + p[P_T2] * (a - phi2) + 0.5 * p[P_K] * (a - phi2) ** 2)
+
+
+@njit(cache=True, error_model='numpy')
+def _segment(de, p):
+    """Stiffness segment of the mesh at Δe; with a preload, both flanks' (see :func:`_elastic`).
+
+    Preloaded: (0 if the + flank is lifted, else 1 + its segment) + 4·(the
+    same for the − flank), the flank deflections being δ_p ± Δe.
+    """
+    dp = p[P_DELTA_P]
+    if dp == 0.0:
+        return _flank_segment(de, p)
+    sp = dp + de
+    sm = dp - de
+    a = 0 if sp <= 0.0 else 1 + _flank_segment(sp, p)
+    b = 0 if sm <= 0.0 else 1 + _flank_segment(sm, p)
+    return a + 4 * b
+
+
+@njit(cache=True, error_model='numpy')
+def _elastic(de, seg, p):
+    """Spring torque k(Δe) of the mesh on the frozen segment ``seg`` (no ripple), N·m.
+
+    Preloaded (two-flank contact, zero backlash): each flank carries the
+    elastic law at its own deflection δ_p ± Δe, where k(δ_p) = T_p is the
+    preload; the mesh torque is k(δ_p + Δe) − k(δ_p − Δe) while both touch
+    (2·K near Δe = 0 for the linear law), the loaded flank's alone past the
+    lift-off deflection |Δe| = δ_p.
+    """
+    dp = p[P_DELTA_P]
+    if dp == 0.0:
+        return _flank_law(de, seg, p)
+    a = seg % 4
+    b = seg // 4
+    t = 0.0
+    if a > 0:
+        t += _flank_law(dp + de, a - 1, p)
+    if b > 0:
+        t -= _flank_law(dp - de, b - 1, p)
+    return t
+
+
+@njit(cache=True, error_model='numpy')
+def _strain_energy(de, seg, p):
+    """Strain energy W(Δe) of the mesh on the frozen segment ``seg`` (J), W' = :func:`_elastic`.
+
+    Continued past its segment with the segment's own law, so that W' equals
+    the frozen spring torque exactly (the mesh forces are its gradient).
+    Preloaded: W(δ_p + Δe) + W(δ_p − Δe) − 2·W(δ_p) over the flanks in
+    contact (0 at Δe = 0: the preload energy is a constant left out).
+    """
+    dp = p[P_DELTA_P]
+    if dp == 0.0:
+        return _flank_energy(de, seg, p)
+    a = seg % 4
+    b = seg // 4
+    w = -2.0 * _flank_energy(dp, _flank_segment(dp, p), p)
+    if a > 0:
+        w += _flank_energy(dp + de, a - 1, p)
+    if b > 0:
+        w += _flank_energy(dp - de, b - 1, p)
+    return w
 
 
 @njit(cache=True, error_model='numpy')
@@ -341,8 +404,8 @@ def _classify_plain(ti, wi, to, wo, z, p):
         return 0, FREE, 0, 0
     de = delta - side * beta
     ddelta = wi - wo
-    seg = _segment(de, p)
-    tc = _elastic(de, seg, p) + z
+    seg = _flank_segment(de, p)
+    tc = _flank_law(de, seg, p) + z
     td = p[P_C] * ddelta
     if side > 0:
         if td <= tc:
@@ -373,7 +436,8 @@ def classify(x, p):
 
 @njit(cache=True, error_model='numpy')
 def _code(side, mode, seg, hdir):
-    return mode + 4 * (side + 1) + 12 * seg + 36 * (hdir + 1)
+    # seg < 16 (two preloaded flanks, :func:`_segment`).
+    return mode + 4 * (side + 1) + 12 * seg + 192 * (hdir + 1)
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -595,9 +659,12 @@ def derive(p):
     steepens the relative angle by the lever factor a_max = max(1 +
     |i|(2e₂ + e₁), 1 + e_o), squared) and drag springs; the real λ from
     damping (×a_max²) and the friction slopes at zero speed (T_s/ω_s).  Their
-    parts are :func:`rate_terms`.  Flags: ``P_HARMONIC`` (any ripple or
-    transmission-error amplitude on) and ``P_BONDED`` (total backlash 2β ≤
-    BACKLASH_EPS: β is set to 0 and the mesh is one spring-damper).
+    parts are :func:`rate_terms` (two preloaded flanks in parallel are
+    covered by the ×2: a zero-backlash mesh has no LIMITED mode).  Flags:
+    ``P_HARMONIC`` (any ripple or transmission-error amplitude on) and
+    ``P_BONDED`` (total backlash 2β ≤ BACKLASH_EPS: β is set to 0 and the
+    mesh is one spring-damper); ``P_DELTA_P`` the preload's flank deflection
+    δ_p, k(δ_p) = T_p (0 without preload or with backlash).
     """
     p[P_INV_JI] = 1.0 / p[P_JI]
     p[P_INV_JO] = 1.0 / p[P_JO]
@@ -606,10 +673,31 @@ def derive(p):
     p[P_BONDED] = 1.0 if 2.0 * p[P_BETA] <= BACKLASH_EPS else 0.0
     if p[P_BONDED]:
         p[P_BETA] = 0.0
+    p[P_DELTA_P] = preload_deflection(p) if p[P_BONDED] else 0.0
     r = {name: rate for name, (rate, _) in rate_terms(p).items()}
     p[P_OMEGA] = r['mesh'] + (r['drag_i'] + r['drag_o'])
     p[P_LAMBDA] = r['damping'] + r['friction_i'] + r['friction_o']
     return p
+
+
+def preload_deflection(p):
+    """Return the flank deflection δ_p (rad) that carries the preload, k(δ_p) = T_p.
+
+    The inverse of the elastic law: T_p/K (linear); T_p/K1, φ1 + (T_p − T1)/K2
+    or φ2 + (T_p − T2)/K3 (catalog law, by the segment T_p falls in).
+    """
+    tp = p[P_PRELOAD]
+    if tp <= 0.0:
+        return 0.0
+    if p[P_PIECEWISE] == 0.0:
+        return tp / p[P_K]
+    phi1 = p[P_T1] / p[P_K1]
+    if tp <= p[P_T1]:
+        return tp / p[P_K1]
+    phi2 = phi1 + (p[P_T2] - p[P_T1]) / p[P_K2]
+    if tp <= p[P_T2]:
+        return phi1 + (tp - p[P_T1]) / p[P_K2]
+    return phi2 + (tp - p[P_T2]) / p[P_K]
 
 
 def substep_rate(p):
@@ -679,7 +767,8 @@ def _harmonic_stiffness(ti, wi, to, wo, z, p):
     if p[P_BONDED] != 0.0 or abs(delta) > beta:
         de = delta if p[P_BONDED] != 0.0 else delta - math.copysign(beta, delta)
         seg = _segment(de, p)
-        tau = abs(_elastic(de, seg, p))
+        # Preloaded, each flank carries about T_p more than the net torque.
+        tau = abs(_elastic(de, seg, p)) + 2.0 * p[P_PRELOAD] * (p[P_DELTA_P] != 0.0)
         w = _strain_energy(de, seg, p)
     tg = 2.0 * ((1.0 + r_sum) * tau + abs(z)) + p[P_C] * a_max * (abs(wi) + abs(wo))
     emm_i = i * i * (4.0 * p[P_TE] + p[P_TE1])
@@ -753,7 +842,7 @@ def _is_simple(p):
     :func:`advance` then steps with :func:`_rk4_linear`, a specialised copy
     of the frozen-regime RK4 (measured 25 % less time per nominal run).
     """
-    return (p[P_PIECEWISE] == 0.0 and p[P_HARMONIC] == 0.0
+    return (p[P_PIECEWISE] == 0.0 and p[P_HARMONIC] == 0.0 and p[P_DELTA_P] == 0.0
             and p[P_TH] == 0.0 and p[P_TCI] == 0.0 and p[P_TCO] == 0.0)
 
 

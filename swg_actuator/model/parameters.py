@@ -76,6 +76,12 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
     ParamSpec('gear.backlash', 8.0 * ARCMIN, 'rad',
               'Total backlash 2β (dead zone of half-width β); 8 arcmin in the article',
               symbol='2β', minimum=0.0, maximum=0.1),
+    ParamSpec('gear.preload', 0.0, 'N·m',
+              'Two-flank preload of a zero-backlash mesh (gear.backlash 0): each flank '
+              'carries T_p at rest, at the deflection δ_p with k(δ_p) = T_p; both flanks '
+              'act in parallel (2K for the linear law) up to the lift-off deflection '
+              '|Δ| = δ_p; 0 = one flank law through zero', symbol='T_p',
+              minimum=0.0, maximum=1.0e5),
     ParamSpec('gear.hysteresis_torque', 0.0, 'N·m',
               'Dahl hysteresis: half-height of the torque–deflection loop (0 = off)',
               symbol='T_h', minimum=0.0, maximum=1.0e5),
@@ -258,6 +264,13 @@ def validate(values: Mapping[str, Any], base: Mapping[str, Any] = None,
             f"gear.limit_torque_t2 = {full['gear.limit_torque_t2']!r} refused: must exceed "
             f"gear.limit_torque_t1 = {full['gear.limit_torque_t1']!r}")
     _check_harmonics(values, full)
+    if full['gear.preload'] > 0.0 and full['gear.backlash'] > dyn.BACKLASH_EPS:
+        lead = 'gear.backlash' if 'gear.backlash' in values else 'gear.preload'
+        raise ParameterError(
+            f'{lead} = {full[lead]!r} refused: a preloaded mesh has no backlash '
+            f"(gear.preload = {full['gear.preload']!r} N·m, gear.backlash = "
+            f"{full['gear.backlash']!r} rad); allowed: gear.backlash <= "
+            f'{dyn.BACKLASH_EPS:g} rad with a preload, or gear.preload 0')
     th, sigma = full['gear.hysteresis_torque'], full['gear.hysteresis_stiffness']
     if 0.0 < th < MIN_DAHL_DEFLECTION * sigma:
         # The Dahl torque saturates over φ_h = T_h/σ; its rate σ|dΔ/dt|/T_h = |dΔ/dt|/φ_h
@@ -460,6 +473,7 @@ def to_vector(values: Mapping[str, Any]) -> np.ndarray:
     p[dyn.P_TE1_PHASE] = values['gear.transmission_error_1x_phase']
     p[dyn.P_TEO] = values['gear.transmission_error_output']
     p[dyn.P_TEO_PHASE] = values['gear.transmission_error_output_phase']
+    p[dyn.P_PRELOAD] = values['gear.preload']
     p[dyn.P_TLIM] = values['motor.torque_limit']
     return dyn.derive(p)
 

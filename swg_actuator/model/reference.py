@@ -72,7 +72,7 @@ from swg_actuator.control.signals import signal_value
 from swg_actuator.model.dynamics import (
     N_STATE, P_BETA, P_C, P_CI, P_CO, P_FI, P_FO, P_JI, P_JO, P_K, P_K1, P_K2,
     P_PIECEWISE, P_RATIO, P_RIPPLE, P_RIPPLE1, P_RIPPLE1_PHASE, P_RIPPLE_PHASE, P_RIPPLEO,
-    P_RIPPLEO_PHASE, P_SIGMA, P_STATIC, P_T1, P_T2, P_TCI, P_TCO,
+    P_PRELOAD, P_RIPPLEO_PHASE, P_SIGMA, P_STATIC, P_T1, P_T2, P_TCI, P_TCO,
     P_TE, P_TE1, P_TE1_PHASE, P_TE_PHASE, P_TEO, P_TEO_PHASE, P_TH, P_TLIM, P_VS_I, P_VS_O,
     P_VST_I, P_VST_O,
     X_TI, X_TO, X_WI, X_WO, X_Z)
@@ -200,24 +200,79 @@ def _friction(w, tc, ratio_static, w_stribeck, w_stick):
     return level * math.tanh(w / w_stick)
 
 
+def _preload_offset(p):
+    """Flank deflection δ_p (rad) at the preload T_p, k(δ_p) = T_p; 0 if none or backlash."""
+    tp = p[P_PRELOAD]
+    if tp <= 0.0 or not _bonded(p):
+        return 0.0
+    if p[P_PIECEWISE] == 0.0:
+        return tp / p[P_K]
+    phi1, phi2 = _breakpoints(p)
+    if tp <= p[P_T1]:
+        return tp / p[P_K1]
+    if tp <= p[P_T2]:
+        return phi1 + (tp - p[P_T1]) / p[P_K2]
+    return phi2 + (tp - p[P_T2]) / p[P_K]
+
+
+def _state_segment(x, p):
+    """Stiffness segment at ``x``.
+
+    Preloaded: (0 if lifted, else 1 + segment) of δ_p + Δ, plus 4·(the same of δ_p − Δ).
+    """
+    delta, _ = _kinematics(x, p)
+    dp = _preload_offset(p)
+    if dp > 0.0:
+        sp, sm = dp + delta, dp - delta
+        return ((0 if sp <= 0.0 else 1 + _segment(sp, p))
+                + 4 * (0 if sm <= 0.0 else 1 + _segment(sm, p)))
+    return _segment(_flank(x, p)[1], p)
+
+
+def _elastic_ref(x, p, s, seg):
+    """(k, W): ripple-free spring torque on Δ (signed, N·m) and strain energy (J), frozen seg.
+
+    Flank s with backlash: s·k(s·Δe), W(s·Δe), s·Δe continued past contact
+    end.  Zero backlash: sgn(Δ)·k(|Δ|).  Preloaded: k(δ_p + Δ) − k(δ_p − Δ)
+    and W(δ_p + Δ) + W(δ_p − Δ) − 2W(δ_p), over the flanks in contact.
+    """
+    delta, _ = _kinematics(x, p)
+    dp = _preload_offset(p)
+    if dp > 0.0:
+        k = w = 0.0
+        if seg % 4:
+            kp, wp = _law(dp + delta, seg % 4 - 1, p)
+            k, w = k + kp, w + wp
+        if seg // 4:
+            km, wm = _law(dp - delta, seg // 4 - 1, p)
+            k, w = k - km, w + wm
+        return k, w - 2.0 * _law(dp, _segment(dp, p), p)[1]
+    if _bonded(p):
+        a, sign = abs(delta), (1.0 if delta >= 0.0 else -1.0)
+    else:
+        a, sign = s * (delta - s * p[P_BETA]), float(s)
+    k, w = _law(a, seg, p)
+    return sign * k, w
+
+
 def regime(x, p):
     """Regime of state ``x``: (flank s, mode, stiffness segment, hysteresis direction).
 
     s = +1/−1 when Δ > β / Δ < −β, else 0 (the gap, mode ``'free'``).  On
     flank s, with u = s·T_c and v = s·T_d: ``'separating'`` if
     u + min(u, v) ≤ 0, else ``'damped'`` if v ≤ u, else ``'limited'``.
-    Zero backlash: (1, ``'damped'``, segment of |Δ|, ·) everywhere.
+    Zero backlash: (1, ``'damped'``, segment, ·) everywhere.
     The hysteresis direction is sgn(dΔ/dt) (+1 at 0) when T_h > 0, else 0.
     """
     _, ddelta = _kinematics(x, p)
-    s, a, sign = _flank(x, p)
+    s = _flank(x, p)[0]
     if s == 0:
         return 0, FREE, 0, 0
-    seg = _segment(a, p)
+    seg = _state_segment(x, p)
     hdir = 0 if p[P_TH] <= 0.0 else (1 if ddelta >= 0.0 else -1)
     if _bonded(p):
         return 1, DAMPED, seg, hdir
-    tc = sign * _spring(a, seg, x, p) + x[X_Z]
+    tc = _elastic_ref(x, p, s, seg)[0] * _harmonics(x, p)[3] + x[X_Z]
     # Flank-signed torques: positive when they push the driven flank.
     u = s * tc
     v = s * p[P_C] * ddelta
@@ -231,24 +286,19 @@ def regime(x, p):
 
 
 def _contact(x, p, reg):
-    """(T_g, T_c, a, sign, dΔ/dt) of the frozen regime: contact-law torque on Δ and parts."""
+    """(T_g, T_c, W, dΔ/dt) of the frozen regime: contact-law torque on Δ and its parts."""
     s, mode, seg, _ = reg
     _, ddelta = _kinematics(x, p)
     if s == 0:
-        return 0.0, 0.0, 0.0, 0.0, ddelta
-    delta, _ = _kinematics(x, p)
-    if _bonded(p):
-        a, sign = abs(delta), (1.0 if delta >= 0.0 else -1.0)
-    else:
-        # Frozen flank: s·Δe may turn negative past contact end; continued as is.
-        a, sign = s * (delta - s * p[P_BETA]), float(s)
-    tc = sign * _spring(a, seg, x, p) + x[X_Z]
+        return 0.0, 0.0, 0.0, ddelta
+    k, w = _elastic_ref(x, p, s, seg)
+    tc = k * _harmonics(x, p)[3] + x[X_Z]
     tg = 0.0
     if mode == DAMPED:
         tg = tc + p[P_C] * ddelta
     elif mode == LIMITED:
         tg = 2.0 * tc
-    return tg, tc, a, sign, ddelta
+    return tg, tc, w, ddelta
 
 
 def _mesh_forces(x, p, reg):
@@ -259,11 +309,10 @@ def _mesh_forces(x, p, reg):
     and the output −(∂Δ/∂θ_o·T_g + ∂U/∂θ_o|_Δ).  Returned with the sign
     convention of the equations of motion: input −T_in, output +T_out.
     """
-    tg, _, a, _, _ = _contact(x, p, reg)
     if reg[0] == 0:
         return 0.0, 0.0
+    tg, _, w, _ = _contact(x, p, reg)
     _, e_m, e_o, _, g_m, g_o = _harmonics(x, p)
-    w = _law(a, reg[2], p)[1]
     i = p[P_RATIO]
     return (1.0 - i * e_m) * tg + i * g_m * w, (1.0 + e_o) * tg - g_o * w
 
@@ -274,12 +323,12 @@ def mesh_torque(x, p):
     T_g = max(0, T_c + min(T_c, T_d)) on the + flank (min/max mirrored on
     the − flank, T_c + T_d with zero backlash), then a_o·T_g − g_o·W.
     """
-    s, a, sign = _flank(x, p)
+    s = _flank(x, p)[0]
     if s == 0:
         return 0.0
     _, ddelta = _kinematics(x, p)
-    seg = _segment(a, p)
-    tc = sign * _spring(a, seg, x, p) + x[X_Z]
+    k, w = _elastic_ref(x, p, s, _state_segment(x, p))
+    tc = k * _harmonics(x, p)[3] + x[X_Z]
     td = p[P_C] * ddelta
     if _bonded(p):
         tg = tc + td
@@ -288,7 +337,7 @@ def mesh_torque(x, p):
     else:
         tg = min(0.0, tc + max(tc, td))
     _, _, e_o, _, _, g_o = _harmonics(x, p)
-    return (1.0 + e_o) * tg - g_o * _law(a, seg, p)[1]
+    return (1.0 + e_o) * tg - g_o * w
 
 
 def rhs(x, p, reg, t_in, t_load):
@@ -327,8 +376,10 @@ def rhs(x, p, reg, t_in, t_load):
 
 def energy(x, p):
     """Return the stored energy in J: ½J_iω_i² + ½J_oω_o² + g·W(Δe) + ½c_iθ_i² + ½c_oθ_o²."""
-    s, a, _ = _flank(x, p)
-    u = 0.0 if s == 0 else _law(a, _segment(a, p), p)[1] * _harmonics(x, p)[3]
+    s = _flank(x, p)[0]
+    u = 0.0
+    if s != 0:
+        u = _elastic_ref(x, p, s, _state_segment(x, p))[1] * _harmonics(x, p)[3]
     return (0.5 * p[P_JI] * x[X_WI] ** 2 + 0.5 * p[P_JO] * x[X_WO] ** 2 + u
             + 0.5 * p[P_CI] * x[X_TI] ** 2 + 0.5 * p[P_CO] * x[X_TO] ** 2)
 
@@ -339,7 +390,7 @@ def power(x, p, reg, t_in, t_load):
     P_loss = (T_g − g·k)·dΔ/dt (damper, limiter, Dahl torque) + the viscous
     and Coulomb friction powers; dE/dt = P_in − P_loss for E = :func:`energy`.
     """
-    tg, tc, _, _, ddelta = _contact(x, p, reg)
+    tg, tc, _, ddelta = _contact(x, p, reg)
     wi, wo = x[X_WI], x[X_WO]
     loss = ((p[P_FI] * wi + _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I])) * wi
             + (p[P_FO] * wo + _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O])) * wo)
@@ -354,24 +405,31 @@ def surfaces(x, p, reg):
     Returns a list; each entry changes sign where the regime changes (see the
     table in the module docstring).  In the gap: [Δ − β, Δ + β].  On flank s:
     [s·Δe, s·(T_c + T_d), s·T_c, s·(T_c − T_d)] + [s·Δe − φ1, s·Δe − φ2] (piecewise)
-    + [dΔ/dt] (hysteresis).  Zero backlash: the breakpoints in |Δ| and dΔ/dt only.
+    + [dΔ/dt] (hysteresis).  Zero backlash: the breakpoints in |Δ| and dΔ/dt only;
+    preloaded: the lift-off surfaces δ_p ± Δ and each flank's breakpoints.
     """
     s, _, seg, _ = reg
     delta, ddelta = _kinematics(x, p)
     beta = p[P_BETA]
     if s == 0:
         return [delta - beta, delta + beta]
-    if _bonded(p):
-        a = abs(delta)
+    dp = _preload_offset(p)
+    if dp > 0.0:
+        flanks = [dp + delta, dp - delta]         # lift-off of either flank
+        out = list(flanks)
+    elif _bonded(p):
+        flanks = [abs(delta)]
         out = []
     else:
         a = s * (delta - s * beta)
+        flanks = [a]
         tc = s * _spring(a, seg, x, p) + x[X_Z]
         td = p[P_C] * ddelta
         out = [a, s * (tc + td), s * tc, s * (tc - td)]
     if p[P_PIECEWISE] != 0.0:
         phi1, phi2 = _breakpoints(p)
-        out += [a - phi1, a - phi2]
+        for a in flanks:
+            out += [a - phi1, a - phi2]
     if p[P_TH] > 0.0:
         out.append(ddelta)
     return out
