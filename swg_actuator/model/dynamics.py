@@ -52,6 +52,14 @@ limiter acts at every zero crossing of the deflection, and the
 frequency response of a zero-backlash gear missed the linear two-mass one
 by 0.4 dB and 1.6° near resonance (C = 5).
 
+Preload.  A zero-backlash mesh may be preloaded (``gear.preload`` T_p):
+two-flank contact, each flank the elastic law k at its own deflection
+δ_p ± Δ with k(δ_p) = T_p (:func:`preload_deflection`), so the spring
+torque is k(δ_p + Δ) − k(δ_p − Δ) (2K·Δ for the linear law) until a flank
+lifts off at |Δ| = δ_p, and k(|Δ| + δ_p)·sgn Δ beyond; the strain energy is
+W(δ_p + Δ) + W(δ_p − Δ) − 2W(δ_p) over the flanks in contact.  The mesh
+stays a spring-damper through Δ = 0 (the other flank holds the teeth).
+
 Regimes.  Each state is classified into (contact side, mode, stiffness
 segment, hysteresis direction).  Within one regime the right-hand side is
 smooth, and the kernel evaluates it with the regime *frozen* (each branch
