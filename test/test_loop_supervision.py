@@ -57,3 +57,13 @@ def test_loop_monitor_rate_and_slip_warning_window():
     assert m.report(7.9, 7900, clock, (0, 0, 0))[0] == WARN
     level, msg, _ = m.report(8.1, 8100, clock, (0, 0, 0))
     assert level == OK and '1 slips (last 5.1 s ago)' in msg
+
+
+def test_controller_monitor_warns_on_fresh_refusals_only():
+    from swg_actuator.loop.supervision import ControllerMonitor
+    m = ControllerMonitor()
+    assert m.report(0.5, 0.1, 0, 0, 0, False, 0.0) == (WARN, 'no joint_states: not commanding')
+    level, msg = m.report(0.01, 0.1, 2, 1, 0, False, 0.0)
+    assert level == WARN and msg.startswith('refused 2 states, 1 setpoints')
+    assert m.report(0.01, 0.1, 2, 1, 0, True, 0.0) == (WARN, 'no setpoint yet: holding position')
+    assert m.report(0.01, 0.1, 2, 1, 0, False, 1e-3) == (OK, 'tracking error 0.001 rad')

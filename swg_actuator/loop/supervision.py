@@ -12,7 +12,7 @@ ros2_control write may be skipped by design), and counted.
 import math
 from typing import Dict
 
-__all__ = ['CommandWatch', 'LoopMonitor', 'OK', 'WARN']
+__all__ = ['CommandWatch', 'ControllerMonitor', 'LoopMonitor', 'OK', 'WARN']
 
 OK, WARN = 0, 1
 
@@ -173,3 +173,31 @@ class LoopMonitor:
         msg = (f'{values["rate_achieved_hz"]:.1f} Hz, RTF {values["real_time_factor"]:.3f}'
                + (f', {clock.slips} slips (last {since:.1f} s ago)' if clock.slips else ''))
         return level, msg, values
+
+
+class ControllerMonitor:
+    """The controller's health between two reports: refusals, clamps, feedback age.
+
+    WARN while there is no fresh feedback (the controller does not command then), while
+    states or setpoints were refused or clamped since the last report, or while no
+    setpoint has arrived yet (the controller holds position).
+    """
+
+    def __init__(self):
+        self._reported = (0, 0, 0)
+
+    def report(self, state_age: float, state_timeout: float, refused_states: int,
+               refused_setpoints: int, clamped_setpoints: int, waiting_for_setpoint: bool,
+               error: float) -> tuple:
+        """Return (level, message) for the window since the last call."""
+        now = (refused_states, refused_setpoints, clamped_setpoints)
+        fresh = [n - m for n, m in zip(now, self._reported)]
+        self._reported = now
+        if state_age > state_timeout:
+            return WARN, 'no joint_states: not commanding'
+        if any(fresh):
+            return WARN, (f'refused {fresh[0]} states, {fresh[1]} setpoints; clamped '
+                          f'{fresh[2]} setpoints since the last report')
+        if waiting_for_setpoint:
+            return WARN, 'no setpoint yet: holding position'
+        return OK, f'tracking error {error:.3g} rad'

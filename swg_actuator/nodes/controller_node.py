@@ -19,12 +19,8 @@ nobody answered) gets the same command again without advancing the law.  With
 parameters at the answered state's time since the first state, so a lockstep run
 is a pure function of its parameters, bit for bit.
 
-Inputs are untrusted (:mod:`swg_actuator.control.input_checks`): joints are found by
-name only (a state or setpoint without ``input_joint``/``output_joint`` is refused,
-never read at index 0/1); undecodable, malformed and non-finite messages are refused;
-a setpoint outside ``[setpoint_min, setpoint_max]`` (rad) is clamped to the range, a
-velocity feed-forward beyond ``setpoint_max_velocity`` to that bound.  Each is counted
-by reason in ``/diagnostics`` (WARN while any arrive).
+Inputs are untrusted (:mod:`swg_actuator.control.input_checks` says how each is
+refused or clamped); every refusal is counted by reason in ``/diagnostics``.
 """
 
 import threading
@@ -42,13 +38,14 @@ from swg_actuator.control.input_checks import (JointLookup, read_state, Received
 from swg_actuator.control.parameters import (CONTROLLER_SCHEMA, gains_vector,
                                              SETPOINT_SCHEMA, setpoint_vector)
 from swg_actuator.control.signals import signal_value
+from swg_actuator.loop.supervision import ControllerMonitor
 from swg_actuator.nodes import diagnostics as diag
-from swg_actuator.nodes.node_parameters import (CONTROLLER_NODE_SCHEMA,
+from swg_actuator.nodes.node_parameters import (check_controller_runtime,
+                                                CONTROLLER_NODE_SCHEMA,
                                                 CONTROLLER_SETPOINT_SCHEMA)
 from swg_actuator.nodes.polling import LoopThread, PolledSubscription
-from swg_actuator.nodes.raw_message import parse_joint_state, RawMessage
+from swg_actuator.nodes.raw_message import joint_state_message, parse_joint_state, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.schema import ParameterError
 from swg_actuator.nodes.runtime import run_node
 
 __all__ = ['ControllerNode', 'command_message', 'main']
@@ -57,12 +54,8 @@ _QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def command_message(input_joint: str) -> RawMessage:
-    """Return the joint_commands message: ``input_joint`` with one effort (T_m, N·m).
-
-    Serialized once, stamp and effort patched per command (see RawMessage).
-    """
-    return RawMessage(JointState(name=[input_joint]), stamp=lambda m: m.header.stamp,
-                      sequences=[(lambda m, v: setattr(m, 'effort', v), 1)])
+    """Return the joint_commands message: ``input_joint`` with one effort (T_m, N·m)."""
+    return joint_state_message([input_joint], ('effort',))
 
 
 class ControllerNode(Node):
@@ -73,7 +66,7 @@ class ControllerNode(Node):
 
     def __init__(self):
         super().__init__('controller_node')
-        self.params = SchemaParameters(self, self.SCHEMAS, check=self._check,
+        self.params = SchemaParameters(self, self.SCHEMAS, check=check_controller_runtime,
                                        apply=self._apply)
         v = self.params.values
         self.input_joint, self.output_joint = v['input_joint'], v['output_joint']
@@ -94,7 +87,7 @@ class ControllerNode(Node):
         self.state_refusals = dict.fromkeys(SetpointGuard.REASONS, 0)
         self.guard = SetpointGuard(self.output_joint, v['setpoint_min'], v['setpoint_max'],
                                    v['setpoint_max_velocity'])
-        self._reported = (0, 0, 0)   # refusals/clamps at the last diagnostics
+        self.monitor = ControllerMonitor()
 
         self.cmd_raw = command_message(self.input_joint)
         self.cmd_pub = self.create_publisher(JointState, 'joint_commands', _QOS)
@@ -107,9 +100,8 @@ class ControllerNode(Node):
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.lock = threading.Lock()    # law state vs. live gain changes
         self._loop = None
-        self.timer = None
-        if v['trigger'] == 'timer':
-            self.timer = self.create_timer(self.dt, self._on_timer)
+        self.timer = (self.create_timer(self.dt, self._on_timer) if v['trigger'] == 'timer'
+                      else None)
         self.diag_timer = self.create_timer(1.0 / v['diagnostics_rate'], self._publish_diag,
                                             clock=self.steady)
         self.get_logger().info(
@@ -135,15 +127,6 @@ class ControllerNode(Node):
         self.dt = 1.0 / v['rate']
         sp = {n.split('.', 1)[1]: v[n] for n in CONTROLLER_SETPOINT_SCHEMA.names()}
         self.signal = setpoint_vector(SETPOINT_SCHEMA.validate(sp))
-
-    @staticmethod
-    def _check(changes, values):
-        merged = dict(values, **changes)
-        if not merged['setpoint_min'] < merged['setpoint_max']:
-            name = 'setpoint_min' if 'setpoint_min' in changes else 'setpoint_max'
-            raise ParameterError(f'{name} = {merged[name]!r} refused: need setpoint_min < '
-                                 f'setpoint_max (now {merged["setpoint_min"]!r} and '
-                                 f'{merged["setpoint_max"]!r} rad)')
 
     def _apply(self, changes):
         v = self.params.values
@@ -181,11 +164,6 @@ class ControllerNode(Node):
         if age is not None and age <= self.params.values['state_timeout']:
             self._answer(s)
         # else: no command, so the actuator's own timeout takes it to zero torque
-
-    @property
-    def rejected_states(self):
-        """Return the number of joint_states refused for any reason."""
-        return sum(self.state_refusals.values())
 
     def _parse_state(self, msg):
         if msg is None:
@@ -244,7 +222,7 @@ class ControllerNode(Node):
         values = {'updates': self.updates, 'state_age_s': age,
                   'motor_command_Nm': self.last[1], 'tracking_error_rad': self.error,
                   'integrator_Nm': float(self.law_state[law.C_I]),
-                  'rejected_states': self.rejected_states,
+                  'rejected_states': sum(self.state_refusals.values()),
                   'setpoint_source': self.params.values['setpoint_source'],
                   'accepted_setpoints': counts['accepted'],
                   'rejected_setpoints': self.guard.refused,
@@ -255,20 +233,11 @@ class ControllerNode(Node):
         unknown = self.state_lookup.unknown + self.guard.lookup.unknown
         if unknown:
             values['unknown_joint_names'] = ', '.join(sorted(set(unknown)))
-        now = (self.rejected_states, self.guard.refused, counts['clamped'])
-        fresh = [n - m for n, m in zip(now, self._reported)]
-        self._reported = now
-        if s is None or age > self.params.values['state_timeout']:
-            level, msg = diag.WARN, 'no joint_states: not commanding'
-        elif any(fresh):
-            level, msg = diag.WARN, (
-                f'refused {fresh[0]} states, {fresh[1]} setpoints; clamped {fresh[2]} '
-                'setpoints since the last report')
-        elif not self.internal_setpoint and self.setpoint is None:
-            level, msg = diag.WARN, 'no setpoint yet: holding position'
-        else:
-            level, msg = diag.OK, f'tracking error {self.error:.3g} rad'
-        st = diag.status('controller_node: control', level, msg, values)
+        level, msg = self.monitor.report(
+            age, self.params.values['state_timeout'], values['rejected_states'],
+            self.guard.refused, counts['clamped'],
+            not self.internal_setpoint and self.setpoint is None, self.error)
+        st = diag.status('controller_node: control', (diag.OK, diag.WARN)[level], msg, values)
         self.diag_pub.publish(diag.diagnostic_array(self.get_clock().now().to_msg(), [st]))
 
 

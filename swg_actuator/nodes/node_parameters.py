@@ -17,7 +17,7 @@ from swg_actuator.schema import ParameterError, ParamSpec, Schema
 
 __all__ = ['SIM_NODE_SCHEMA', 'CONTROLLER_NODE_SCHEMA', 'CONTROLLER_SETPOINT_SCHEMA',
            'SETPOINT_NODE_SCHEMA', 'CLOCK_MODES', 'prefixed', 'joint_schemas',
-           'SIM_RUNTIME_SCHEMA', 'check_sim_runtime']
+           'SIM_RUNTIME_SCHEMA', 'check_sim_runtime', 'check_controller_runtime']
 
 #: ``wall``: integrate on the node clock (system time, or /clock with use_sim_time).
 #: ``sim``: sim_node owns the time and publishes /clock itself.
@@ -127,6 +127,16 @@ def check_sim_runtime(values: Mapping[str, Any]) -> None:
     if values['time_scale'] == 0.0 and not values['lockstep']:
         raise ParameterError('time_scale = 0.0 refused: "as fast as possible" needs '
                              'lockstep (else nothing paces the loop)')
+
+
+def check_controller_runtime(changes: Mapping[str, Any], values: Mapping[str, Any]) -> None:
+    """Raise ParameterError unless setpoint_min < setpoint_max after ``changes``."""
+    merged = dict(values, **changes)
+    if not merged['setpoint_min'] < merged['setpoint_max']:
+        name = 'setpoint_min' if 'setpoint_min' in changes else 'setpoint_max'
+        raise ParameterError(f'{name} = {merged[name]!r} refused: need setpoint_min < '
+                             f'setpoint_max (now {merged["setpoint_min"]!r} and '
+                             f'{merged["setpoint_max"]!r} rad)')
 
 
 CONTROLLER_NODE_SCHEMA = Schema('controller_node runtime', (

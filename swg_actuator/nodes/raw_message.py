@@ -36,7 +36,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosidl_parser.definition import (AbstractNestedType, AbstractSequence, AbstractString,
                                       AbstractWString, BasicType, NamespacedType)
 
-__all__ = ['RawMessage', 'JointStateView', 'parse_joint_state', 'cdr_layout']
+__all__ = ['joint_state_message', 'RawMessage', 'JointStateView', 'parse_joint_state',
+           'cdr_layout']
 
 # Sentinels: values no real field of the prototype holds (subnormal-ish doubles
 # with distinct mantissas, and an improbable int32/uint32 pair for the stamp).
@@ -311,3 +312,15 @@ def parse_joint_state(data: bytes) -> JointStateView:
         else:
             arrays.append(())
     return JointStateView(sec * _NS_PER_S + nsec, tuple(names), *arrays)
+
+
+def joint_state_message(names, fields=('position', 'velocity', 'effort')) -> RawMessage:
+    """Return a sensor_msgs/JointState of ``names`` with patchable stamp and ``fields``.
+
+    Each field array holds one float64 per name; :meth:`RawMessage.pack` takes the
+    stamp, then the values field by field (all positions, then all velocities, ...).
+    """
+    from sensor_msgs.msg import JointState
+    n = len(names)
+    return RawMessage(JointState(name=list(names)), stamp=lambda m: m.header.stamp,
+                      sequences=[(lambda m, v, f=f: setattr(m, f, v), n) for f in fields])

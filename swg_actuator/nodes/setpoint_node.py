@@ -37,7 +37,7 @@ from swg_actuator.control.signals import signal_value
 from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.node_parameters import SETPOINT_NODE_SCHEMA
 from swg_actuator.nodes.polling import LoopThread, PolledSubscription, precise_sleep_until
-from swg_actuator.nodes.raw_message import RawMessage
+from swg_actuator.nodes.raw_message import joint_state_message, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
 
@@ -45,13 +45,8 @@ __all__ = ['SetpointNode', 'main', 'setpoint_message']
 
 
 def setpoint_message(output_joint: str) -> RawMessage:
-    """Return the setpoint message: ``output_joint`` with θ_ref (rad) and ω_ref (rad/s).
-
-    Serialized once, stamp and values patched per period (see RawMessage).
-    """
-    return RawMessage(JointState(name=[output_joint]), stamp=lambda m: m.header.stamp,
-                      sequences=[(lambda m, x: setattr(m, 'position', x), 1),
-                                 (lambda m, x: setattr(m, 'velocity', x), 1)])
+    """Return the setpoint message: ``output_joint`` with θ_ref (rad) and ω_ref (rad/s)."""
+    return joint_state_message([output_joint], ('position', 'velocity'))
 
 
 class SetpointNode(Node):
