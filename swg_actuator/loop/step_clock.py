@@ -11,7 +11,9 @@ a simulated clock only the deadline moves: simulated time slows down (the
 real-time factor shows it) and never jumps.
 """
 
-__all__ = ['StepClock']
+import time
+
+__all__ = ['StepClock', 'precise_sleep_until']
 
 
 class StepClock:
@@ -112,3 +114,12 @@ class StepClock:
     def state_ns(self, k: int) -> int:
         """Return the stamp of state ``k`` (ns)."""
         return self.t0_ns + round(k * 1e9 / self.rate)
+
+
+def precise_sleep_until(deadline_ns: int) -> int:
+    """Sleep until ``time.monotonic_ns() >= deadline_ns``; return the lateness in ns."""
+    while True:
+        remaining = deadline_ns - time.monotonic_ns()
+        if remaining <= 0:
+            return -remaining
+        time.sleep(remaining * 1e-9)

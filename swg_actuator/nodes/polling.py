@@ -27,6 +27,8 @@ import rclpy
 from rclpy.callback_groups import CallbackGroup
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
+from swg_actuator.loop.step_clock import precise_sleep_until  # noqa: F401 (re-export)
+
 __all__ = ['LoopThread', 'PolledSubscription', 'NeverScheduled', 'precise_sleep_until',
            'reduce_timer_slack', 'set_realtime_priority', 'loop_failures', 'describe_error']
 
@@ -153,15 +155,6 @@ def set_realtime_priority(priority: int) -> str:
     except (OSError, AttributeError) as exc:
         return f'SCHED_FIFO {priority} not permitted ({exc}); normal scheduling'
     return ''
-
-
-def precise_sleep_until(deadline_ns: int) -> int:
-    """Sleep until ``time.monotonic_ns() >= deadline_ns``; return the lateness in ns."""
-    while True:
-        remaining = deadline_ns - time.monotonic_ns()
-        if remaining <= 0:
-            return -remaining
-        time.sleep(remaining * 1e-9)
 
 
 def describe_error(exc: BaseException) -> str:
