@@ -44,7 +44,7 @@ from swg_actuator.model.joints import (O_EFFORT, O_MOTOR_POSITION, O_MOTOR_TORQU
                                        O_MOTOR_VELOCITY, O_POSITION, O_VELOCITY)
 from swg_actuator.model.simulator import GearSimulator
 from swg_actuator.nodes.polling import PolledSubscription
-from swg_actuator.nodes.raw_message import parse_joint_state, RawMessage
+from swg_actuator.nodes.raw_message import joint_state_message, parse_joint_state, RawMessage
 from swg_actuator.robot.commands import CommandRouter
 
 __all__ = ['GearPlant', 'RobotPlant', 'COMMAND_QOS', 'ROBOT_STATE_QOS', 'SIDES']
@@ -63,13 +63,6 @@ GEAR_STATE_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
 #: not acknowledged once they leave its history, and a recorder on a loaded machine
 #: stalls for tens of milliseconds.  Keep-last never blocks the writer.
 ROBOT_STATE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-
-
-def _joint_state_raw(names):
-    n = len(names)
-    return RawMessage(JointState(name=list(names)), stamp=lambda m: m.header.stamp,
-                      sequences=[(lambda m, v, f=f: setattr(m, f, v), n)
-                                 for f in ('position', 'velocity', 'effort')])
 
 
 class GearPlant:
@@ -97,7 +90,7 @@ class GearPlant:
         def stamped(msg, frame, *setters):
             msg.header.frame_id = frame
             return RawMessage(msg, stamp=lambda m: m.header.stamp, setters=setters)
-        self.js_raw = _joint_state_raw((self.input_joint, output_joint))
+        self.js_raw = joint_state_message((self.input_joint, output_joint))
         torque_z = (lambda m, v: setattr(m.wrench.torque, 'z', v))
         self.gear_raw = stamped(WrenchStamped(), output_joint, torque_z)
         self.motor_raw = stamped(WrenchStamped(), self.input_joint, torque_z)
@@ -233,8 +226,8 @@ class RobotPlant:
                                                ROBOT_STATE_QOS)
         self.commands = PolledSubscription(node, JointState, commands_topic, COMMAND_QOS,
                                            decode=parse_joint_state)
-        self.js_raw = _joint_state_raw(spec.names)
-        self.motor_raw = _joint_state_raw(spec.names)
+        self.js_raw = joint_state_message(spec.names)
+        self.motor_raw = joint_state_message(spec.names)
         # Compile/load the kernels before the loop starts (see GearPlant).
         RobotSimulator(spec).step(1e-3)
         self.sim.outputs()
