@@ -28,6 +28,9 @@ sim_node:
       transmission_error_1x_phase: 0.0
       transmission_error_output: 0.0
       transmission_error_output_phase: 0.0
+      efficiency_forward: 1.0
+      efficiency_backward: 1.0
+      efficiency_power_threshold: 1.0
       rated_torque: 0.0
       repeated_peak_torque: 0.0
       momentary_peak_torque: 0.0
@@ -39,6 +42,7 @@ sim_node:
       coulomb_friction: 0.05
       linear_drag: 0.0
       torque_limit: 7.0
+      no_load_torque: 0.0
     output:
       inertia: 0.284
       viscous_friction: 0.01
@@ -48,6 +52,7 @@ sim_node:
       static_ratio: 1.5
       stribeck_velocity: 0.05
       stick_velocity: 0.01
+      model: smooth
     temperature: 20.0
     lubricant: grease_a
     damping:

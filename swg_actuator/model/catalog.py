@@ -21,6 +21,8 @@ K in units of 10⁴ N·m/rad; inertias in 10⁻⁴ kg·m².
 import math
 from typing import Any, Dict, Tuple
 
+from swg_actuator.model.lubricant import CATALOG_MESH_EFFICIENCY, CATALOG_NO_LOAD_SHARE
+
 __all__ = ['CATALOG_PRESETS', 'PUBLISHED_TORSION', 'PUBLISHED_EFFICIENCY', 'preset_values',
            'preset_names', 'torsion_angle']
 
@@ -47,7 +49,17 @@ def _csf(t1, t2, k1, k2, k3, rated, repeated_peak, momentary_peak, ratcheting, w
         'gear.mesh_damping': mesh_damping,
         # Wave generator (catalog input inertia) plus the rotor of a matching servo.
         'motor.inertia': (wg_inertia + rotor_inertia) * _EM4,
+        # The grease's drag is the catalog-calibrated no-load running torque (Palmgren,
+        # model.lubricant: 0.263·T_R/i at 2000 rpm, 20 °C) behind the meshing efficiency
+        # η_m = 0.890; back-driving 2 − 1/η_m (the same mesh friction torque both ways,
+        # as Modelica's LossyGear derives it): no catalog back-driving efficiency.
         'motor.viscous_friction': motor_friction,
+        'motor.no_load_torque': round(CATALOG_NO_LOAD_SHARE * rated / ratio, 5),
+        'gear.efficiency_forward': CATALOG_MESH_EFFICIENCY,
+        'gear.efficiency_backward': round(2.0 - 1.0 / CATALOG_MESH_EFFICIENCY, 4),
+        'lubricant': 'hd_grease',
+        # No catalog datum on C or f_o against temperature: they stay at their values.
+        'damping.lubricant_share': 0.0,
         # The drive may command the gear's repeated peak torque, not more.
         'motor.torque_limit': repeated_peak / ratio,
         'output.inertia': output_inertia,
@@ -65,17 +77,17 @@ CATALOG_PRESETS: Dict[str, Dict[str, Any]] = {
     # Wrist size: a 100 W class servo, a wrist link of 0.02 kg·m² about its axis.
     'csf_14_100': _csf(t1=2.0, t2=6.9, k1=0.47, k2=0.61, k3=0.71, rated=7.8, repeated_peak=28.0,
                        momentary_peak=54.0, ratcheting=100.0,
-                       wg_inertia=0.033, rotor_inertia=0.05, motor_friction=1.0e-4,
+                       wg_inertia=0.033, rotor_inertia=0.05, motor_friction=0.0,
                        output_inertia=0.02, mesh_damping=0.9),
     # Elbow size: a 400 W class servo, forearm and wrist of 0.5 kg·m².
     'csf_25_100': _csf(t1=14.0, t2=48.0, k1=3.1, k2=5.0, k3=5.7, rated=67.0, repeated_peak=157.0,
                        momentary_peak=284.0, ratcheting=650.0,
-                       wg_inertia=0.413, rotor_inertia=0.4, motor_friction=5.0e-4,
+                       wg_inertia=0.413, rotor_inertia=0.4, motor_friction=0.0,
                        output_inertia=0.5, mesh_damping=10.0),
     # Base and shoulder size: a 750 W class servo, the arm at 2 kg·m².
     'csf_32_100': _csf(t1=29.0, t2=108.0, k1=6.7, k2=11.0, k3=12.0, rated=137.0,
                        repeated_peak=333.0, momentary_peak=647.0, ratcheting=1300.0,
-                       wg_inertia=1.69, rotor_inertia=1.8, motor_friction=1.0e-3,
+                       wg_inertia=1.69, rotor_inertia=1.8, motor_friction=0.0,
                        output_inertia=2.0, mesh_damping=29.0),
 }
 

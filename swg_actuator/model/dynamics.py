@@ -131,6 +131,14 @@ N_PARAMS = len(PARAM_NAMES)
  P_TE1, P_TE1_PHASE, P_TEO, P_TEO_PHASE, P_PRELOAD,
  P_TLIM,
  P_INV_JI, P_INV_JO, P_OMEGA, P_LAMBDA, P_HARMONIC, P_BONDED, P_DELTA_P) = range(N_PARAMS)
+#: Entries of the losses (stick/slip friction, meshing efficiency, no-load drag),
+#: appended to the layout: filled by ``to_vector`` except ``lossy``, which
+#: :func:`derive` sets when any of them is on.
+_LOSS_NAMES = ('stick', 'eta_f', 'eta_b', 'pth', 'nl', 'nl_w0', 'lossy')
+(P_STICK, P_ETA_F, P_ETA_B, P_PTH, P_NL, P_NL_W0,
+ P_LOSSY) = range(N_PARAMS, N_PARAMS + len(_LOSS_NAMES))
+PARAM_NAMES = PARAM_NAMES + _LOSS_NAMES
+N_PARAMS = len(PARAM_NAMES)
 
 # Modes of the contact law.
 FREE, DAMPED, LIMITED, SEPARATING = 0, 1, 2, 3
@@ -491,7 +499,8 @@ def _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load):
     fi = p[P_FI] * wi + p[P_CI] * ti
     fo = p[P_FO] * wo + p[P_CO] * to
     # Friction is off in most parameter sets: test once, skip both calls.
-    if p[P_TCI] != 0.0 or p[P_TCO] != 0.0:
+    # (In stick/slip mode the friction is _rhs_lossy's, by regime.)
+    if (p[P_TCI] != 0.0 or p[P_TCO] != 0.0) and p[P_STICK] == 0.0:
         fi += _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I])
         fo += _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O])
     return (wi, (t_in - t_i - fi) * p[P_INV_JI], wo, (t_o - t_load - fo) * p[P_INV_JO],
@@ -644,6 +653,21 @@ def rate_terms(p):
     if p[P_TH] > 0.0:
         kmax += p[P_SIGMA]
     inv_j = p[P_INV_JI] + p[P_INV_JO]
+    # Losses (see _advance_lossy): inside the efficiency fade |P| < P_th the loss torque
+    # k·T_g·|T_g·ω_i|/P_th (k = max(1/η_f − 1, 1 − η_b)) has the slope k·T_g²/P_th in ω_i
+    # and up to 2k in T_g, bounded with T_g ≤ 2·T_max·|i|; the no-load drag's slope at
+    # rest is T_NL·ω_s^(−1/3)·ω_0^(−2/3); sliding Stribeck friction (T_s − T_c)·√(2/e)/ω_st.
+    k_eta = 0.0
+    if p[P_ETA_F] < 1.0 or p[P_ETA_B] < 1.0:
+        k_eta = max(1.0 / p[P_ETA_F] - 1.0, 1.0 - p[P_ETA_B])
+    t_bound = 2.0 * p[P_TLIM] * abs(p[P_RATIO])
+    loss_rate = k_eta * t_bound * t_bound / p[P_PTH] if k_eta > 0.0 else 0.0
+    if p[P_NL] != 0.0:
+        loss_rate += p[P_NL] * p[P_NL_W0] * abs(p[P_VS_I]) ** (-1.0 / 3.0)
+    stribeck = 0.0
+    if p[P_STICK] != 0.0:
+        stribeck = (p[P_STATIC] - 1.0) * 0.8578 * (p[P_TCI] / p[P_VST_I] * p[P_INV_JI]
+                                                   + p[P_TCO] / p[P_VST_O] * p[P_INV_JO])
     return {
         'mesh': (math.sqrt(kmax * inv_j), True),
         'drag_i': (math.sqrt(p[P_CI] / p[P_JI]), True),
@@ -651,6 +675,8 @@ def rate_terms(p):
         'damping': (p[P_C] * a_max ** 2 * inv_j, False),
         'friction_i': ((p[P_FI] + p[P_TCI] * p[P_STATIC] / p[P_VS_I]) / p[P_JI], False),
         'friction_o': ((p[P_FO] + p[P_TCO] * p[P_STATIC] / p[P_VS_O]) / p[P_JO], False),
+        'losses_mesh': (math.sqrt(2.0 * k_eta * kmax * p[P_INV_JI]), True),
+        'losses': (loss_rate * p[P_INV_JI] + stribeck, False),
     }
 
 
@@ -683,8 +709,10 @@ def derive(p):
         p[P_BETA] = 0.0
     p[P_DELTA_P] = preload_deflection(p) if p[P_BONDED] else 0.0
     r = {name: rate for name, (rate, _) in rate_terms(p).items()}
-    p[P_OMEGA] = r['mesh'] + (r['drag_i'] + r['drag_o'])
-    p[P_LAMBDA] = r['damping'] + r['friction_i'] + r['friction_o']
+    p[P_OMEGA] = r['mesh'] + (r['drag_i'] + r['drag_o']) + r['losses_mesh']
+    p[P_LAMBDA] = r['damping'] + r['friction_i'] + r['friction_o'] + r['losses']
+    p[P_LOSSY] = 1.0 if (p[P_STICK] != 0.0 or p[P_ETA_F] < 1.0 or p[P_ETA_B] < 1.0
+                         or p[P_NL] != 0.0) else 0.0
     return p
 
 
@@ -851,7 +879,8 @@ def _is_simple(p):
     of the frozen-regime RK4 (measured 25 % less time per nominal run).
     """
     return (p[P_PIECEWISE] == 0.0 and p[P_HARMONIC] == 0.0 and p[P_DELTA_P] == 0.0
-            and p[P_TH] == 0.0 and p[P_TCI] == 0.0 and p[P_TCO] == 0.0)
+            and p[P_TH] == 0.0 and p[P_TCI] == 0.0 and p[P_TCO] == 0.0
+            and p[P_LOSSY] == 0.0)
 
 
 @njit(cache=True, error_model='numpy', inline='always')
@@ -891,6 +920,228 @@ def _rk4_linear(ti, wi, to, wo, z, p, side, mode, t_in, t_load, h):
             to + h6 * (wo + 2.0 * (w2o + w3o) + w4o),
             wo + h6 * (d1 + 2.0 * (d2 + d3) + d4),
             z)
+
+
+# ---- Losses: stick/slip friction, meshing efficiency, lubricant no-load drag ----------
+#
+# Lossy path.  When ``friction.model`` is stick_slip, a meshing efficiency is below 1
+# or a no-load drag is set (P_LOSSY, from derive), advance() hands the period to
+# _advance_lossy: the same frozen-regime RK4 with located regime changes, on
+# _rhs_lossy = _rhs plus these terms, with a loss regime added to the regime code.
+#
+# Stick/slip (Karnopp, exact).  Each shaft is in one of three friction regimes
+# s ∈ {−1, 0, +1}: sliding backwards, stuck, sliding forwards.  A shaft whose speed
+# is exactly 0 is stuck while the net torque on it without friction, n, satisfies
+# |n| ≤ T_s (friction then equals −n: ω̇ = 0 and ω stays exactly 0 in every RK4
+# stage); |n| > T_s breaks it away in the direction of n.  Sliding, the friction is
+# −s·[T_c + (T_s − T_c)·exp(−(ω/ω_st)²)] (Stribeck, no tanh).  A sliding shaft whose
+# speed crosses 0 is located like a contact change and, if |n| ≤ T_s there, its
+# speed is set to exactly 0 (the located crossing is within EVENT_TOL s of the true
+# one, so the speed set to 0 is of order EVENT_TOL·|ω̇|).
+#
+# Meshing efficiency (Modelica LossyGear, Simscape Harmonic Drive).  With the
+# power P = T_g·ω_i flowing from the motor into the mesh (P > 0, forward) the
+# input shaft carries T_g/η_f; flowing back from the load (P < 0) it carries
+# T_g·η_b.  The loss torque on the input, T_g(1/η_f − 1) or −T_g(1 − η_b), fades
+# linearly to 0 for |P| below the power threshold P_th, so it is continuous
+# through zero speed; P = ±P_th and P = 0 are regime boundaries.
+#
+# No-load drag (catalog no-load running torque, model.lubricant).  On the input
+# shaft T_NL·ω·(ω² + ω_s²)^(−1/6)/ω_0^(2/3): Palmgren's (|ω|/ω_0)^(2/3) law with the
+# reference speed ω_0 (2000 rpm at the motor), rounded below the stick velocity
+# ω_s so its slope at rest is finite; T_NL is the output-referred no-load torque
+# at the gear temperature.
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _stribeck_level(w, tc, static_ratio, v_stribeck):
+    """Sliding friction level T_c + (T_s − T_c)·exp(−(ω/ω_st)²) (N·m), T_s = r·T_c."""
+    return tc + (static_ratio - 1.0) * tc * math.exp(-(w / v_stribeck) ** 2)
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _mesh_loss(tg, wi, p):
+    """Efficiency loss torque on the input shaft (N·m), see the block comment above.
+
+    ``tg`` is the mesh torque on the output shaft, the torque the gear transmits; the
+    power into the mesh is taken as T_g·ω_i (the mesh deflects by arcminutes: ω_i ≈ ω_o).
+    """
+    power = tg * wi
+    if power >= 0.0:
+        full = tg * (1.0 / p[P_ETA_F] - 1.0)
+    else:
+        full = -tg * (1.0 - p[P_ETA_B])
+    fade = abs(power) / p[P_PTH]
+    return full * fade if fade < 1.0 else full
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _no_load(wi, p):
+    """Lubricant no-load drag on the input shaft (N·m)."""
+    if p[P_NL] == 0.0:
+        return 0.0
+    return p[P_NL] * wi * (wi * wi + p[P_VS_I] * p[P_VS_I]) ** (-1.0 / 6.0) * p[P_NL_W0]
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _rhs_lossy(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load, si, so):
+    """:func:`_rhs` plus the losses, friction regimes ``si``, ``so`` frozen."""
+    a, b, c, d, e, tg = _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load)
+    b -= (_mesh_loss(tg, wi, p) + _no_load(wi, p)) * p[P_INV_JI]
+    if p[P_STICK] != 0.0:
+        if si == 0:
+            b = 0.0
+        else:
+            b -= si * _stribeck_level(wi, p[P_TCI], p[P_STATIC], p[P_VST_I]) * p[P_INV_JI]
+        if so == 0:
+            d = 0.0
+        else:
+            d -= so * _stribeck_level(wo, p[P_TCO], p[P_STATIC], p[P_VST_O]) * p[P_INV_JO]
+    return a, b, c, d, e, tg
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _stick_side(w, net, ts):
+    """Friction regime of a shaft: sign of ω, or at ω = 0 stuck (0) unless |n| > T_s."""
+    if w > 0.0:
+        return 1
+    if w < 0.0:
+        return -1
+    if net > ts:
+        return 1
+    if net < -ts:
+        return -1
+    return 0
+
+
+@njit(cache=True, error_model='numpy')
+def _loss_regime(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load):
+    """Return (s_i, s_o, power regime) of the state, for the regime code."""
+    # At ω = 0 (the only speed where it matters) :func:`_rhs`'s accelerations times
+    # the inertias are the net torques without friction: its tanh friction is off in
+    # stick/slip mode, and the viscous, loss and drag terms vanish at rest.
+    _, b, _, d, _, tg = _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load)
+    si = 0
+    so = 0
+    if p[P_STICK] != 0.0:
+        si = _stick_side(wi, b * p[P_JI], p[P_TCI] * p[P_STATIC])
+        so = _stick_side(wo, d * p[P_JO], p[P_TCO] * p[P_STATIC])
+    pr = 0
+    if p[P_ETA_F] < 1.0 or p[P_ETA_B] < 1.0:
+        power = tg * wi
+        pr = 1 if power >= 0.0 else -1
+        if abs(power) >= p[P_PTH]:
+            pr *= 2
+    return si, so, pr
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _loss_code(si, so, pr):
+    return 1 + (si + 1) + 3 * (so + 1) + 9 * (pr + 2)
+
+
+@njit(cache=True, error_model='numpy')
+def _rk4_lossy(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load, si, so, h):
+    """One RK4 step of :func:`_rhs_lossy` with every regime frozen; returns the new state."""
+    a1, b1, c1, d1, e1, _ = _rhs_lossy(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in,
+                                       t_load, si, so)
+    hh = 0.5 * h
+    a2, b2, c2, d2, e2, _ = _rhs_lossy(ti + hh * a1, wi + hh * b1, to + hh * c1, wo + hh * d1,
+                                       z + hh * e1, p, side, mode, seg, hdir, t_in, t_load,
+                                       si, so)
+    a3, b3, c3, d3, e3, _ = _rhs_lossy(ti + hh * a2, wi + hh * b2, to + hh * c2, wo + hh * d2,
+                                       z + hh * e2, p, side, mode, seg, hdir, t_in, t_load,
+                                       si, so)
+    a4, b4, c4, d4, e4, _ = _rhs_lossy(ti + h * a3, wi + h * b3, to + h * c3, wo + h * d3,
+                                       z + h * e3, p, side, mode, seg, hdir, t_in, t_load,
+                                       si, so)
+    h6 = h / 6.0
+    zn = z + h6 * (e1 + 2.0 * (e2 + e3) + e4)
+    if p[P_TH] > 0.0:
+        zn = min(max(zn, -p[P_TH]), p[P_TH])
+    return (ti + h6 * (a1 + 2.0 * (a2 + a3) + a4),
+            wi + h6 * (b1 + 2.0 * (b2 + b3) + b4),
+            to + h6 * (c1 + 2.0 * (c2 + c3) + c4),
+            wo + h6 * (d1 + 2.0 * (d2 + d3) + d4),
+            zn)
+
+
+@njit(cache=True, error_model='numpy')
+def _advance_lossy(x, p, t_in, load_torque, h, stats):
+    """:func:`advance`'s loop on the lossy right-hand side (see the block comment)."""
+    ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
+    # The losses' rates are in derive's bounds (rate_terms: 'losses', 'losses_mesh').
+    omega, lam = _state_rates(ti, wi, to, wo, z, p)
+    n_f = h * max(omega / SUBSTEP_CFL, (omega + lam) / STABILITY_CFL)
+    if n_f <= min(h * MAX_SUBSTEP_RATE, 1.0e9):
+        n = max(1, int(math.ceil(n_f)))
+    else:
+        n = max_substeps(h)
+        if stats.shape[0] > S_CAPPED:
+            stats[S_CAPPED] += 1
+    hs = h / n
+    side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
+    si, so, pr = _loss_regime(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, load_torque)
+    code = _code(side, mode, seg, hdir) * 1000 + _loss_code(si, so, pr)
+    remaining = h
+    events = 0
+    substeps = 0
+    unlocated = 0
+    while remaining > 1e-12 * h:
+        step = min(hs, remaining)
+        if remaining - step < 1e-9 * hs:
+            step = remaining
+        y = _rk4_lossy(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, load_torque,
+                       si, so, step)
+        s2, m2, g2, d2 = _classify(y[0], y[1], y[2], y[3], y[4], p)
+        a2, b2, c2 = _loss_regime(y[0], y[1], y[2], y[3], y[4], p, s2, m2, g2, d2, t_in,
+                                  load_torque)
+        if _code(s2, m2, g2, d2) * 1000 + _loss_code(a2, b2, c2) != code:
+            if events < MAX_EVENTS:
+                lo = 0.0
+                hi = step
+                while hi - lo > EVENT_TOL:
+                    mid = 0.5 * (lo + hi)
+                    ym = _rk4_lossy(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in,
+                                    load_torque, si, so, mid)
+                    sm, mm, gm, dm = _classify(ym[0], ym[1], ym[2], ym[3], ym[4], p)
+                    am, bm, cm = _loss_regime(ym[0], ym[1], ym[2], ym[3], ym[4], p, sm, mm,
+                                              gm, dm, t_in, load_torque)
+                    if _code(sm, mm, gm, dm) * 1000 + _loss_code(am, bm, cm) == code:
+                        lo = mid
+                    else:
+                        hi = mid
+                        y = ym
+                        s2, m2, g2, d2 = sm, mm, gm, dm
+                        a2, b2, c2 = am, bm, cm
+                if hi != step:
+                    step = hi
+                events += 1
+            else:
+                unlocated += 1
+        ti, wi, to, wo, z = y
+        remaining -= step
+        substeps += 1
+        side, mode, seg, hdir = s2, m2, g2, d2
+        if side == 0:
+            z = 0.0
+        if p[P_STICK] != 0.0 and (a2 != si or b2 != so):
+            # A sliding shaft whose speed crossed 0: stuck if the net torque allows.
+            if si != 0 and a2 != si:
+                wi = 0.0
+            if so != 0 and b2 != so:
+                wo = 0.0
+            a2, b2, c2 = _loss_regime(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in,
+                                      load_torque)
+        si, so, pr = a2, b2, c2
+        code = _code(side, mode, seg, hdir) * 1000 + _loss_code(si, so, pr)
+    x[X_TI] = ti
+    x[X_WI] = wi
+    x[X_TO] = to
+    x[X_WO] = wo
+    x[X_Z] = z
+    stats[S_SUBSTEPS] += substeps
+    stats[S_EVENTS] += events
+    stats[S_UNLOCATED] += unlocated
 
 
 @njit(cache=True, error_model='numpy')
@@ -933,6 +1184,9 @@ def advance(x, p, motor_torque, load_torque, h, stats):
     tlim = p[P_TLIM]
     tm = min(max(motor_torque, -tlim), tlim)
     t_in = tm * p[P_RATIO]
+    if p[P_LOSSY] != 0.0:
+        _advance_lossy(x, p, t_in, load_torque, h, stats)
+        return tm
     ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
     simple = _is_simple(p)
     # The substep count of _substeps, inline; the state-dependent rates only

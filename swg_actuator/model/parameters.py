@@ -29,7 +29,8 @@ import numpy as np
 
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model.lubricant import (
-    calibrated_damping_share, damping_multiplier, GREASES)
+    calibrated_damping_share, damping_multiplier, GREASES, no_load_torque,
+    NO_LOAD_EXPONENT, NO_LOAD_REFERENCE_SPEED)
 from swg_actuator.model.ratings import check_ratings
 from swg_actuator.schema import ParameterError, ParamSpec, Schema
 
@@ -168,6 +169,26 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
               'Coulomb regularisation: friction is T_c·tanh(ω/ω_s); below ω_s a shaft '
               'under a torque smaller than T_c creeps instead of sticking exactly',
               symbol='ω_s', minimum=1.0e-6, maximum=10.0),
+    ParamSpec('friction.model', 'smooth', '',
+              'Coulomb/Stribeck friction law: smooth (tanh-regularised, a shaft below '
+              'breakaway creeps) or stick_slip (Karnopp: a shaft at rest sticks exactly until '
+              'the net torque exceeds T_s = static_ratio·T_c; events located)',
+              choices=('smooth', 'stick_slip')),
+    ParamSpec('gear.efficiency_forward', 1.0, '1',
+              'Meshing efficiency η_f when the motor drives the load (power into the mesh '
+              'from the motor): the motor side carries T_g/η_f; 1 = lossless', symbol='η_f',
+              minimum=0.3, maximum=1.0),
+    ParamSpec('gear.efficiency_backward', 1.0, '1',
+              'Meshing efficiency η_b when the load back-drives the motor: the motor side '
+              'receives η_b·T_g; 1 = lossless', symbol='η_b', minimum=0.3, maximum=1.0),
+    ParamSpec('gear.efficiency_power_threshold', 1.0, 'W',
+              'Mesh power below which the efficiency loss fades linearly to 0 (continuous '
+              'through zero speed)', symbol='P_th', minimum=1.0e-2, maximum=1.0e4),
+    ParamSpec('motor.no_load_torque', 0.0, 'N·m',
+              'Catalog no-load running torque at the motor shaft at 2000 rpm and the '
+              'reference temperature; scales as (ν(T)/ν(T_ref)·n/2000 rpm)^(2/3) (Palmgren, '
+              'calibrated on catalog efficiency curves: docs/catalog.md)', symbol='T_NL',
+              minimum=0.0, maximum=100.0),
     ParamSpec('temperature', 20.0, '°C',
               'Gear and lubricant temperature; with thermal.mode thermal, the ambient the '
               'gear starts at and cools to', symbol='T', minimum=-60.0, maximum=150.0),
@@ -205,10 +226,10 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
               choices=('fixed', 'thermal')),
     ParamSpec('thermal.capacity', 500.0, 'J/K',
               'Heat capacity C_th of the gear and its housing (thermal mode)', symbol='C_th',
-              minimum=0.0, maximum=1.0e7, exclusive_min=True),
+              minimum=1.0e-3, maximum=1.0e7),
     ParamSpec('thermal.resistance', 1.0, 'K/W',
               'Thermal resistance R_th from the gear to the ambient (thermal mode)',
-              symbol='R_th', minimum=0.0, maximum=1.0e4, exclusive_min=True),
+              symbol='R_th', minimum=1.0e-3, maximum=1.0e4),
 ))
 
 #: Named parameter sets (only the entries that differ from the schema defaults).
@@ -325,6 +346,11 @@ _RATE_CAUSES = {
     'damping': ('mesh damping rate C(1/J_i + 1/J_o)', ('gear.mesh_damping',)),
     'friction_i': ('motor friction rate (f_m + T_s,m/ω_s)/J_m', ('motor.inertia',)),
     'friction_o': ('output friction rate (f_o + T_s,o/ω_s)/J_o', ('output.inertia',)),
+    'losses_mesh': ('mesh mode through the efficiency loss √(2k·k_max/J_i)',
+                    ('gear.efficiency_forward', 'gear.efficiency_backward', 'motor.inertia')),
+    'losses': ('efficiency-fade and no-load drag rate (k(2·T_max·i)²/P_th + T_NL slope)/J_i',
+               ('gear.efficiency_power_threshold', 'gear.efficiency_forward',
+                'motor.no_load_torque', 'motor.inertia')),
 }
 
 
@@ -475,6 +501,16 @@ def to_vector(values: Mapping[str, Any]) -> np.ndarray:
     p[dyn.P_TEO_PHASE] = values['gear.transmission_error_output_phase']
     p[dyn.P_PRELOAD] = values['gear.preload']
     p[dyn.P_TLIM] = values['motor.torque_limit']
+    p[dyn.P_STICK] = 1.0 if values['friction.model'] == 'stick_slip' else 0.0
+    p[dyn.P_ETA_F] = values['gear.efficiency_forward']
+    p[dyn.P_ETA_B] = values['gear.efficiency_backward']
+    p[dyn.P_PTH] = values['gear.efficiency_power_threshold']
+    # No-load drag: output-referred (·|i|) at the gear temperature, and ω_0^(−2/3) with
+    # the reference speed ω_0 = 2000 rpm at the motor, |i| times slower at the input.
+    p[dyn.P_NL] = abs(i) * no_load_torque(
+        values['motor.no_load_torque'], values['lubricant'], values['temperature'],
+        NO_LOAD_REFERENCE_SPEED, values['damping.reference_temperature'])
+    p[dyn.P_NL_W0] = (NO_LOAD_REFERENCE_SPEED * math.pi / 30.0 / abs(i)) ** -NO_LOAD_EXPONENT
     return dyn.derive(p)
 
 

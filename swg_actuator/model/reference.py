@@ -80,7 +80,7 @@ from swg_actuator.model.parameters import to_vector, validate
 
 __all__ = ['RTOL', 'ATOL', 'METHOD', 'FREE', 'DAMPED', 'LIMITED', 'SEPARATING',
            'regime', 'rhs', 'mesh_torque', 'energy', 'power', 'surfaces', 'integrate_held',
-           'energy_ledger', 'simulate_reference']
+           'energy_ledger', 'simulate_reference', 'stick_regime', 'integrate_held_stick']
 
 #: Default relative and absolute tolerance of the reference integration.
 RTOL = 1e-11
@@ -653,3 +653,126 @@ def simulate_reference(values: Optional[Mapping[str, Any]], scenario, state=None
             events += ne
     data = np.array(rows, dtype=float).reshape(-1, len(COLUMNS))
     return Trajectory(data, full, scenario, {'events': float(events)})
+
+
+# -- Stick/slip friction (friction.model stick_slip), its own regime --------------------
+#
+# Written from the Karnopp rule, independently of the kernel's _advance_lossy: each
+# shaft slides (s = sgn ω) or, at ω = 0, sticks while its net torque without friction
+# |n| ≤ T_s.  Sliding friction is the Stribeck level T_c + (T_s − T_c)e^{−(ω/ω_st)²}
+# against the motion; a stuck shaft has ω̇ = 0.  Its switching surfaces: ω = 0 while
+# sliding (then ω is set to 0 and the shaft sticks if |n| ≤ T_s), n ∓ T_s = 0 while stuck.
+
+def _no_coulomb(p):
+    q = p.copy()
+    q[P_TCI] = 0.0
+    q[P_TCO] = 0.0
+    return q
+
+
+def _stick_net(x, p, reg, t_in, t_load):
+    """Net torques without friction on the input and output shafts, at ω = 0 (N·m).
+
+    J·ω̇ of :func:`rhs` without the Coulomb terms (the viscous terms vanish at rest).
+    """
+    dx = rhs(x, _no_coulomb(p), reg, t_in, t_load)
+    return dx[1] * p[P_JI], dx[3] * p[P_JO]
+
+
+def _stick_side(w, n, ts):
+    if w != 0.0:
+        return 1 if w > 0.0 else -1
+    return 0 if abs(n) <= ts else (1 if n > 0.0 else -1)
+
+
+def stick_regime(x, p, t_in, t_load):
+    """Friction regimes (s_i, s_o) of ``x``: −1/+1 sliding, 0 stuck."""
+    n_i, n_o = _stick_net(x, p, regime(x, p), t_in, t_load)
+    return (_stick_side(x[X_WI], n_i, p[P_TCI] * p[P_STATIC]),
+            _stick_side(x[X_WO], n_o, p[P_TCO] * p[P_STATIC]))
+
+
+def _stick_rhs(t, x, p, q, reg, fr, t_in, t_load):
+    dx = rhs(x, q, reg, t_in, t_load)          # q: p with the tanh Coulomb terms off
+    for k, (w, tc, vst, j) in enumerate(((X_WI, P_TCI, P_VST_I, P_JI),
+                                         (X_WO, P_TCO, P_VST_O, P_JO))):
+        if fr[k] == 0:
+            dx[w] = 0.0
+        else:
+            level = p[tc] * (1.0 + (p[P_STATIC] - 1.0) * math.exp(-(x[w] / p[vst]) ** 2))
+            dx[w] -= fr[k] * level / p[j]
+    return dx
+
+
+def _stick_surfaces(x, p, reg, fr, t_in, t_load):
+    out = list(surfaces(x, p, reg))
+    n = _stick_net(x, p, reg, t_in, t_load)
+    for k, (w, tc) in enumerate(((X_WI, P_TCI), (X_WO, P_TCO))):
+        ts = p[tc] * p[P_STATIC]
+        out += [x[w]] if fr[k] != 0 else [n[k] - ts, n[k] + ts]
+    return out
+
+
+def integrate_held_stick(x0, p, t_in, t_load, duration, method=METHOD, rtol=RTOL,
+                         atol=ATOL, max_events=100000):
+    """:func:`integrate_held` for ``friction.model: stick_slip`` (packed P_STICK = 1).
+
+    Returns the state at ``duration`` and the number of located switches.
+    """
+    q = _no_coulomb(p)
+    x = np.array(x0, dtype=float)
+    t = 0.0
+    events = 0
+    reg = regime(x, p)
+    fr = stick_regime(x, p, t_in, t_load)
+    while True:
+        # Probe a little along the field to read the regime entered and the signs.
+        tau = _PROBE
+        while True:
+            xp = x + tau * _stick_rhs(0.0, x, p, q, reg, fr, t_in, t_load)
+            reg_p = regime(xp, p)
+            # Read there too: at a breakaway the located state has |n| = T_s exactly.
+            fr_p = stick_regime(xp, p, t_in, t_load)
+            values = _stick_surfaces(xp, p, reg_p, fr_p, t_in, t_load)
+            if all(v != 0.0 for v in values) or tau >= 1e-7:
+                break
+            tau *= 100.0
+        reg, fr = reg_p, fr_p
+        dirs = [-math.copysign(1.0, v) if v != 0.0 else 0.0 for v in values]
+        # A sliding shaft's ω = 0 is watched in the direction that ends its slide (a
+        # shaft breaking away starts on that surface).
+        first = len(surfaces(xp, p, reg))
+        for k in range(2):
+            if fr[k] != 0:
+                dirs[first] = -float(fr[k])
+            first += 1 if fr[k] != 0 else 2
+
+        def make(j, d):
+            def g(t, y, *args):
+                return _stick_surfaces(y, p, reg, fr, t_in, t_load)[j]
+            g.terminal = True
+            g.direction = d
+            return g
+        sol = solve_ivp(_stick_rhs, (t, duration), x, method=method, rtol=rtol, atol=atol,
+                        events=[make(j, d) for j, d in enumerate(dirs)],
+                        args=(p, q, reg, fr, t_in, t_load))
+        if not sol.success:
+            raise RuntimeError(f'reference integration failed at t = {t}: {sol.message}')
+        if sol.status != 1:
+            return sol.y[:, -1].copy(), events
+        t, j = min((te[0], j) for j, te in enumerate(sol.t_events) if len(te))
+        x = sol.y_events[j][0].copy()
+        events += 1
+        if events > max_events:
+            raise RuntimeError(f'more than {max_events} regime switches (chattering?)')
+        # A sliding shaft that reached ω = 0: exactly 0, then stuck or reversed by n.
+        first = len(surfaces(x, p, reg))
+        for k, w in enumerate((X_WI, X_WO)):
+            if fr[k] != 0 and j == first:
+                x[w] = 0.0
+            first += 1 if fr[k] != 0 else 2
+        old = reg
+        reg = regime(x, p)
+        fr = stick_regime(x, p, t_in, t_load)
+        if reg[0] == 0 and old[0] != 0:
+            x[X_Z] = 0.0

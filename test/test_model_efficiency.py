@@ -1,0 +1,81 @@
+"""Meshing efficiency: steady-state P_out/P_in = η forward and back-driving; catalog presets."""
+
+import math
+
+import pytest
+
+from swg_actuator.model import dynamics as dyn
+from swg_actuator.model.catalog import CATALOG_PRESETS, PUBLISHED_EFFICIENCY
+from swg_actuator.model.lubricant import no_load_torque
+from swg_actuator.model.parameters import preset
+from swg_actuator.model.simulator import GearSimulator
+
+ETA_F, ETA_B = 0.8, 0.6
+
+
+def _lossy_gear(**extra):
+    values = {'gear.backlash': 0.0, 'gear.efficiency_forward': ETA_F,
+              'gear.efficiency_backward': ETA_B, 'gear.efficiency_power_threshold': 1.0,
+              'motor.viscous_friction': 0.0, 'output.viscous_friction': 0.0}
+    values.update(extra)
+    return GearSimulator(preset('article_nominal', **values))
+
+
+def _settle(sim, motor, load, seconds, dt=1e-3):
+    for _ in range(int(round(seconds / dt))):
+        sim.step(motor, load, dt)
+    return sim
+
+
+def test_forward_efficiency_in_steady_state():
+    # Motor drives an output viscous sink f_o = 10 N·m·s/rad: P_out = f_o·ω_o², P_in = T_m·ω_m.
+    sim = _settle(_lossy_gear(**{'output.viscous_friction': 10.0}), 0.5, 0.0, 5.0)
+    p_in = sim.applied_motor_torque * sim.motor_velocity
+    p_out = 10.0 * sim.output_velocity ** 2
+    assert p_in > 100.0                                   # far above the 1 W threshold
+    assert p_out / p_in == pytest.approx(ETA_F, rel=0.005)
+
+
+def test_back_driving_efficiency_in_steady_state():
+    # A load T_l = −20 N·m drives the output forwards, the motor shaft (no motor torque)
+    # is braked by its viscous drag: P_in = −T_l·ω_o from the load, P_out = f_i·ω_i².
+    sim = _settle(_lossy_gear(**{'motor.viscous_friction': 1e-3}), 0.0, -20.0, 5.0)
+    f_i = 1e-3 * 80.0 ** 2
+    p_in = 20.0 * sim.output_velocity
+    p_out = f_i * sim.x[dyn.X_WI] ** 2
+    assert p_in > 10.0 and dyn.mesh_torque(sim.x, sim.p) < 0.0    # power flows backwards
+    assert p_out / p_in == pytest.approx(ETA_B, rel=0.005)
+
+
+def test_the_loss_fades_below_the_power_threshold():
+    # A tiny forward power (≪ P_th = 1 W): the loss torque is P/P_th of the full one, so
+    # P_out/P_in = 1/(1 + (1/η_f − 1)·P/P_th) → 1: no jump at zero speed.
+    sim = _settle(_lossy_gear(**{'output.viscous_friction': 10.0}), 5e-4, 0.0, 5.0)
+    p_in = sim.applied_motor_torque * sim.motor_velocity
+    p_out = 10.0 * sim.output_velocity ** 2
+    assert p_in < 0.01
+    assert p_out / p_in == pytest.approx(1.0, abs=0.005)
+
+
+@pytest.mark.parametrize('name', ['csf_25_100', 'csf_32_100'])
+def test_catalog_presets_reproduce_the_published_efficiency_at_rated_torque(name):
+    # Drive each preset at the catalog's input speed n and ambient T with an output sink that
+    # takes the rated torque T_R at that speed, the motor torque from the calibrated law
+    # T_m = T_R/(|i|·η_m) + T_NL(T, n); the simulated P_out/P_in must match the catalog's
+    # curve (sizes 17–65) within 5 % at every published point, and the speed must be n.
+    values = CATALOG_PRESETS[name]
+    i = values['gear.ratio']
+    t_r = values['gear.rated_torque']
+    worst = 0.0
+    for t, n, eta in PUBLISHED_EFFICIENCY:
+        w_o = n * math.pi / 30.0 / i
+        f_o = t_r / w_o
+        sim = GearSimulator(dict(values, **{'temperature': t, 'output.viscous_friction': f_o,
+                                            'motor.torque_limit': 10.0 * t_r / i}))
+        t_m = (t_r / (i * values['gear.efficiency_forward'])
+               + no_load_torque(values['motor.no_load_torque'], values['lubricant'], t, n))
+        _settle(sim, t_m, 0.0, 2.5)         # 15 mechanical time constants (J/f ≤ 0.16 s)
+        assert sim.motor_velocity == pytest.approx(n * math.pi / 30.0, rel=2e-3)
+        eta_sim = f_o * sim.output_velocity ** 2 / (t_m * sim.motor_velocity)
+        worst = max(worst, abs(eta_sim / eta - 1.0))
+    assert worst < 0.05
