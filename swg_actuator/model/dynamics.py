@@ -173,8 +173,25 @@ N_STATS = 4
 
 
 @njit(cache=True, error_model='numpy')
-def _geometry(ti, to, p):
-    """Mesh harmonics at (θ_i, θ_o): (e, a_i, a_o, g, g_m, g_o).
+def _sin_of(a, arg):
+    """a·sin(arg), 0 without a call when a = 0 (see :func:`_geometry`)."""
+    if a == 0.0:
+        return 0.0
+    return a * math.sin(arg)
+
+
+@njit(cache=True, error_model='numpy')
+def _cos_of(a, arg):
+    """a·cos(arg), 0 without a call when a = 0."""
+    if a == 0.0:
+        return 0.0
+    return a * math.cos(arg)
+
+
+@njit(cache=True, error_model='numpy')
+def _harmonics(ti, to, i, te, te_ph, te1, te1_ph, teo, teo_ph,
+               r2, r2_ph, r1, r1_ph, ro, ro_ph):
+    """Mesh harmonics at (θ_i, θ_o): (e, a_i, a_o, g, g_m, g_o), amplitudes and phases given.
 
     With θ_m = i·θ_i the wave-generator angle::
 
@@ -183,41 +200,37 @@ def _geometry(ti, to, p):
 
     a_i = ∂Δ/∂θ_i = 1 − i·∂e/∂θ_m and a_o = −∂Δ/∂θ_o = 1 + ∂e/∂θ_o are the
     lever factors of the relative angle Δ = θ_i − θ_o − e; g_m = ∂g/∂θ_m and
-    g_o = ∂g/∂θ_o.  Only called with a harmonic on (``P_HARMONIC``): each
-    term is skipped when its amplitude is 0.
+    g_o = ∂g/∂θ_o.
     """
-    m = p[P_RATIO] * ti
-    e = 0.0
-    em = 0.0
-    eo = 0.0
-    g = 1.0
-    gm = 0.0
-    go = 0.0
-    if p[P_TE] != 0.0:
-        arg = 2.0 * m + p[P_TE_PHASE]
-        e += p[P_TE] * math.sin(arg)
-        em += 2.0 * p[P_TE] * math.cos(arg)
-    if p[P_TE1] != 0.0:
-        arg = m + p[P_TE1_PHASE]
-        e += p[P_TE1] * math.sin(arg)
-        em += p[P_TE1] * math.cos(arg)
-    if p[P_TEO] != 0.0:
-        arg = to + p[P_TEO_PHASE]
-        e += p[P_TEO] * math.sin(arg)
-        eo = p[P_TEO] * math.cos(arg)
-    if p[P_RIPPLE] != 0.0:
-        arg = 2.0 * m + p[P_RIPPLE_PHASE]
-        g += p[P_RIPPLE] * math.cos(arg)
-        gm -= 2.0 * p[P_RIPPLE] * math.sin(arg)
-    if p[P_RIPPLE1] != 0.0:
-        arg = m + p[P_RIPPLE1_PHASE]
-        g += p[P_RIPPLE1] * math.cos(arg)
-        gm -= p[P_RIPPLE1] * math.sin(arg)
-    if p[P_RIPPLEO] != 0.0:
-        arg = to + p[P_RIPPLEO_PHASE]
-        g += p[P_RIPPLEO] * math.cos(arg)
-        go = -p[P_RIPPLEO] * math.sin(arg)
-    return e, 1.0 - p[P_RATIO] * em, 1.0 + eo, g, gm, go
+    m = i * ti
+    a2 = 2.0 * m + te_ph
+    a1 = m + te1_ph
+    ao = to + teo_ph
+    b2 = 2.0 * m + r2_ph
+    b1 = m + r1_ph
+    bo = to + ro_ph
+    e = _sin_of(te, a2) + _sin_of(te1, a1) + _sin_of(teo, ao)
+    em = 2.0 * _cos_of(te, a2) + _cos_of(te1, a1)
+    g = 1.0 + _cos_of(r2, b2) + _cos_of(r1, b1) + _cos_of(ro, bo)
+    gm = -2.0 * _sin_of(r2, b2) - _sin_of(r1, b1)
+    return (e, 1.0 - i * em, 1.0 + _cos_of(teo, ao), g, gm,
+            -_sin_of(ro, bo))
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _geometry(ti, to, p):
+    """Mesh harmonics of the packed vector ``p`` at (θ_i, θ_o), see :func:`_harmonics`.
+
+    The harmonics take scalars, not ``p``: a callee with an array argument
+    that LLVM cannot inline costs a reference-count round trip per call, and
+    inlined it made the harmonic-free callers too big to inline themselves
+    (deflection() measured 26 ns instead of 1.3 ns per call).
+    """
+    if p[P_HARMONIC] == 0.0:
+        return 0.0, 1.0, 1.0, 1.0, 0.0, 0.0
+    return _harmonics(ti, to, p[P_RATIO], p[P_TE], p[P_TE_PHASE], p[P_TE1], p[P_TE1_PHASE],
+                      p[P_TEO], p[P_TEO_PHASE], p[P_RIPPLE], p[P_RIPPLE_PHASE], p[P_RIPPLE1],
+                      p[P_RIPPLE1_PHASE], p[P_RIPPLEO], p[P_RIPPLEO_PHASE])
 
 
 @njit(cache=True, error_model='numpy')
@@ -460,42 +473,34 @@ def _code(side, mode, seg, hdir):
 def _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load):
     """Right-hand side with the regime frozen: (θ̇_i, ω̇_i, θ̇_o, ω̇_o, ż, T_o).
 
-    T_o is the mesh torque on the output shaft.  Mesh forces from the
-    potential U = g·W(Δe) and the contact-law torque T_g on Δ (module
-    docstring): −(a_i·T_g + i·g_m·W) on the input, a_o·T_g − g_o·W on the
-    output.  Scalars in, a tuple out: no array traffic in the innermost loop
-    (an array-writing version measured 3× slower per substep).
+    T_o is the mesh torque on the output shaft.  Scalars in, a tuple out: no
+    array traffic in the innermost loop (an array-writing version measured 3×
+    slower per substep).  With a mesh harmonic on, :func:`_rhs_mesh`.
     """
-    t_i = 0.0
-    t_o = 0.0
+    # Early return, not a branch that joins: LLVM otherwise speculates the
+    # harmonics' sin/cos and computes them on every evaluation.
+    if p[P_HARMONIC] != 0.0:
+        return _rhs_mesh(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load)
+    tg = 0.0
     dz = 0.0
     if side != 0:
-        if p[P_HARMONIC] == 0.0:
-            de = ti - to - side * p[P_BETA]
-            ddelta = wi - wo
-            tc = _elastic(de, seg, p) + z
-        else:
-            e, ai, ao, g, gm, go = _geometry(ti, to, p)
-            de = ti - to - e - side * p[P_BETA]
-            ddelta = ai * wi - ao * wo
-            tc = g * _elastic(de, seg, p) + z
-        tg = 0.0
+        ddelta = wi - wo
+        tc = _elastic(ti - to - side * p[P_BETA], seg, p) + z
         if mode == DAMPED:
             tg = tc + p[P_C] * ddelta
         elif mode == LIMITED:
             tg = 2.0 * tc
-        if p[P_HARMONIC] == 0.0:
-            t_i = tg
-            t_o = tg
-        else:
-            # −∂U/∂θ at fixed Δ: the reaction of the angle-dependent
-            # stiffness (on the motor side at 1× and 2× wave-generator angle).
-            w = _strain_energy(de, seg, p)
-            t_i = ai * tg + p[P_RATIO] * gm * w
-            t_o = ao * tg - go * w
         if p[P_TH] > 0.0:
             # Dahl: dz/dt = σ·dΔ/dt·(1 − sgn(dΔ/dt)·z/T_h), z bounded by ±T_h.
             dz = p[P_SIGMA] * ddelta * (1.0 - hdir * z / p[P_TH])
+    fi, fo = _losses(ti, wi, to, wo, p)
+    return (wi, (t_in - tg - fi) * p[P_INV_JI], wo, (tg - t_load - fo) * p[P_INV_JO],
+            dz, tg)
+
+
+@njit(cache=True, error_model='numpy', inline='always')
+def _losses(ti, wi, to, wo, p):
+    """Shaft losses and drag springs (f·ω + c·θ + F(ω)) on the input and the output (N·m)."""
     fi = p[P_FI] * wi + p[P_CI] * ti
     fo = p[P_FO] * wo + p[P_CO] * to
     # Friction is off in most parameter sets: test once, skip both calls.
@@ -503,6 +508,37 @@ def _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load):
     if (p[P_TCI] != 0.0 or p[P_TCO] != 0.0) and p[P_STICK] == 0.0:
         fi += _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I])
         fo += _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O])
+    return fi, fo
+
+
+@njit(cache=True, error_model='numpy')
+def _rhs_mesh(ti, wi, to, wo, z, p, side, mode, seg, hdir, t_in, t_load):
+    """:func:`_rhs` with mesh harmonics: forces from U = g·W(Δe) and T_g on Δ.
+
+    −(a_i·T_g + i·g_m·W) on the input, a_o·T_g − g_o·W on the output
+    (module docstring): −∂U/∂θ at fixed Δ is the reaction of the
+    angle-dependent stiffness and error, on the motor side at 1× and 2×
+    wave-generator angle.
+    """
+    t_i = 0.0
+    t_o = 0.0
+    dz = 0.0
+    if side != 0:
+        e, ai, ao, g, gm, go = _geometry(ti, to, p)
+        de = ti - to - e - side * p[P_BETA]
+        ddelta = ai * wi - ao * wo
+        tc = g * _elastic(de, seg, p) + z
+        tg = 0.0
+        if mode == DAMPED:
+            tg = tc + p[P_C] * ddelta
+        elif mode == LIMITED:
+            tg = 2.0 * tc
+        w = _strain_energy(de, seg, p)
+        t_i = ai * tg + p[P_RATIO] * gm * w
+        t_o = ao * tg - go * w
+        if p[P_TH] > 0.0:
+            dz = p[P_SIGMA] * ddelta * (1.0 - hdir * z / p[P_TH])
+    fi, fo = _losses(ti, wi, to, wo, p)
     return (wi, (t_in - t_i - fi) * p[P_INV_JI], wo, (t_o - t_load - fo) * p[P_INV_JO],
             dz, t_o)
 
@@ -542,8 +578,26 @@ def mesh_torque(x, p):
     output-angle harmonic is on.
     """
     ti, wi, to, wo, z = x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z]
-    side, mode, seg, hdir = _classify(ti, wi, to, wo, z, p)
-    return _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, 0.0, 0.0)[5]
+    # Called per recorded sample: the article's mesh with no reference to the
+    # harmonic code, so that this stays small enough to inline (see _geometry).
+    if p[P_HARMONIC] != 0.0 or p[P_BONDED] != 0.0:
+        return _mesh_torque_mesh(ti, wi, to, wo, z, p)
+    side, mode, seg, _ = _classify_plain(ti, wi, to, wo, z, p)
+    if side == 0:
+        return 0.0
+    tc = _flank_law(ti - to - side * p[P_BETA], seg, p) + z
+    if mode == DAMPED:
+        return tc + p[P_C] * (wi - wo)
+    if mode == LIMITED:
+        return 2.0 * tc
+    return 0.0
+
+
+@njit(cache=True, error_model='numpy')
+def _mesh_torque_mesh(ti, wi, to, wo, z, p):
+    """:func:`mesh_torque` with harmonics or zero backlash."""
+    side, mode, seg, hdir = _classify_mesh(ti, wi, to, wo, z, p)
+    return _rhs_mesh(ti, wi, to, wo, z, p, side, mode, seg, hdir, 0.0, 0.0)[5]
 
 
 @njit(cache=True, error_model='numpy')
@@ -553,12 +607,23 @@ def deflection(x, p):
     Δ = θ_i − θ_o − e(θ_m, θ_o).  With zero backlash (``P_BONDED``) Δe = Δ
     and the flank is the sign of Δ (+1 at 0).
     """
-    delta = x[X_TI] - x[X_TO]
-    if p[P_HARMONIC] != 0.0:
-        delta -= _geometry(x[X_TI], x[X_TO], p)[0]
-    beta = p[P_BETA]
+    if p[P_HARMONIC] == 0.0 and p[P_BONDED] == 0.0:
+        return _flank_of(x[X_TI] - x[X_TO], p[P_BETA])
+    return _deflection_mesh(x, p)
+
+
+@njit(cache=True, error_model='numpy')
+def _deflection_mesh(x, p):
+    """:func:`deflection` with harmonics or zero backlash (kept apart, see :func:`_rhs`)."""
+    delta = x[X_TI] - x[X_TO] - _geometry(x[X_TI], x[X_TO], p)[0]
     if p[P_BONDED] != 0.0:
         return delta, delta, 1 if delta >= 0.0 else -1
+    return _flank_of(delta, p[P_BETA])
+
+
+@njit(cache=True, error_model='numpy')
+def _flank_of(delta, beta):
+    """(Δ, Δe, side) of a relative angle Δ with half backlash β."""
     if delta > beta:
         return delta, delta - beta, 1
     if delta < -beta:
