@@ -104,7 +104,8 @@ def _harmonics(x, p):
     e = Σ e_k·sin(n_k·θ + φ_k) and g = 1 + Σ r_k·cos(n_k·θ + ψ_k) over the
     harmonics 2× and 1× of the wave-generator angle θ_m = i·θ_i and 1× of θ_o.
     """
-    if not any(p[k] for k in (P_TE, P_TE1, P_TEO, P_RIPPLE, P_RIPPLE1, P_RIPPLEO)):
+    if (p[P_TE] == 0.0 and p[P_TE1] == 0.0 and p[P_TEO] == 0.0 and p[P_RIPPLE] == 0.0
+            and p[P_RIPPLE1] == 0.0 and p[P_RIPPLEO] == 0.0):
         return 0.0, 0.0, 0.0, 1.0, 0.0, 0.0
     theta_m = p[P_RATIO] * x[X_TI]
     theta_o = x[X_TO]
