@@ -325,3 +325,26 @@ def test_preload_with_backlash_is_refused_in_one_line():
     assert msg.startswith('gear.preload = 20.0 refused: a preloaded mesh has no backlash')
     assert '\n' not in msg
     validate({'gear.preload': 20.0, 'gear.backlash': 0.0}, base=preset('article_nominal'))
+
+
+@pytest.mark.parametrize('name,over', [
+    ('catalog_piecewise', ALL_HARMONICS),
+    ('article_nominal', {'gear.backlash': 0.0, 'gear.preload': 20.0, 'gear.mesh_damping': 30.0})])
+def test_kernel_power_ledger_equals_the_reference(name, over):
+    # dynamics.dissipated_power is the kernel's own (P_in, P_loss); with the
+    # reference's power() it closes dE/dt = P_in − P_loss along a trajectory.
+    p = to_vector(preset(name, **over))
+    rng = np.random.default_rng(9)
+    for x in _contact_states(p, 200, rng):
+        x[dyn.X_WI] = rng.uniform(-5.0, 5.0)
+        x[dyn.X_WO] = x[dyn.X_WI] + rng.uniform(-0.5, 0.5)
+        x[dyn.X_Z] = rng.uniform(-1.0, 1.0) * p[dyn.P_TH]
+        got = dyn.dissipated_power(x, p, 100.0, 3.0)
+        want = ref.power(x, p, ref.regime(x, p), 100.0, 3.0)
+        assert got == pytest.approx(want, rel=1e-11, abs=1e-9)
+        # dE/dt from the right-hand side equals P_in − P_loss.
+        d = dyn.rhs_auto(x, p, 100.0, 3.0)
+        h = 1e-8
+        e_plus, e_minus = dyn.mechanical_energy(x + h * d, p), dyn.mechanical_energy(x - h * d, p)
+        de_dt = (e_plus - e_minus) / (2 * h)
+        assert de_dt == pytest.approx(got[0] - got[1], rel=1e-5, abs=1e-5)
