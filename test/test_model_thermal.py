@@ -118,3 +118,14 @@ def test_robot_joint_heats_to_losses_times_resistance():
     rise = sim.gear_temperatures()[0] - 20.0
     assert rise > 10.0
     assert rise == pytest.approx(p_in * r_th, rel=0.01)
+
+
+def test_sampled_loss_includes_the_mesh_efficiency_loss():
+    # Forward efficiency 0.8 into an output viscous sink, steady: every watt put in is
+    # lost (0.2 in the mesh, 0.8 in the sink), so the sampled rate equals T_i·ω_i.
+    values = preset('article_nominal', **{'gear.backlash': 0.0, 'gear.efficiency_forward': 0.8,
+                                          'motor.viscous_friction': 0.0,
+                                          'output.viscous_friction': 10.0})
+    sim, _ = _spin(values, 0.5, 5.0)
+    p_in = 0.5 * sim.motor_velocity
+    assert dissipation_rate(sim.x, sim.p, 0.5 * sim.ratio, 0.0) == pytest.approx(p_in, rel=1e-6)

@@ -562,8 +562,15 @@ def rhs_auto(x, p, t_in, t_load):
         dx/dt.
     """
     side, mode, seg, hdir = classify(x, p)
-    d = _rhs(x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z], p, side, mode, seg, hdir,
-             t_in, t_load)
+    if p[P_LOSSY] != 0.0:
+        # The losses' terms too, in the friction regimes of x itself.
+        si, so, _ = _loss_regime(x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z], p, side, mode,
+                                 seg, hdir, t_in, t_load)
+        d = _rhs_lossy(x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z], p, side, mode, seg, hdir,
+                       t_in, t_load, si, so)
+    else:
+        d = _rhs(x[X_TI], x[X_WI], x[X_TO], x[X_WO], x[X_Z], p, side, mode, seg, hdir,
+                 t_in, t_load)
     dx = np.empty(N_STATE)
     for j in range(N_STATE):
         dx[j] = d[j]
