@@ -37,7 +37,7 @@ sys.path.insert(0, REPO)
 from swg_actuator.control import drive  # noqa: E402
 from swg_actuator.model import joints as kernel  # noqa: E402
 from swg_actuator.model.parameters import preset  # noqa: E402
-from swg_actuator.model.robot_simulator import RobotSimulator  # noqa: E402
+from swg_actuator.robot.simulator import RobotSimulator  # noqa: E402
 from swg_actuator.robot.spec import JointSpec, RobotSpec, validate_joint  # noqa: E402
 
 __all__ = ['JOINT_COUNTS', 'GEARS', 'make_robot', 'main']

@@ -56,15 +56,8 @@ KNOWN_UPWARD = {
     # reference module); it is to be moved, model/reference.py is not to import
     # scenario.
     ('swg_actuator.model.reference', 'swg_actuator.scenario'),
-    # RobotSimulator steps a RobotSpec: it is robot-level code filed under model/;
-    # to be moved to robot/ (robot/simulator.py), which removes this edge.
-    ('swg_actuator.model.robot_simulator', 'swg_actuator.robot.spec'),
 }
-KNOWN_PRIVATE = {
-    # The state remap on a parameter change is shared by both simulators; to be made
-    # public (model.simulator.remap_state) by the owner of model/simulator.py.
-    ('swg_actuator.model.robot_simulator', 'swg_actuator.model.simulator', '_remap_state'),
-}
+KNOWN_PRIVATE = set()
 
 
 def module_name(path):

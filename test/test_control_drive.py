@@ -38,7 +38,7 @@ from scipy import signal
 from swg_actuator.control import drive
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model.parameters import output_referred
-from swg_actuator.model.robot_simulator import RobotSimulator
+from swg_actuator.robot.simulator import RobotSimulator
 from swg_actuator.robot.spec import joint_defaults, JointSpec, single_joint_robot
 from swg_actuator.schema import ParameterError
 

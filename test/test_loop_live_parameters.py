@@ -3,7 +3,7 @@
 import pytest
 
 from swg_actuator.loop.live_parameters import LiveParameters
-from swg_actuator.model.robot_simulator import RobotSimulator
+from swg_actuator.robot.simulator import RobotSimulator
 from swg_actuator.model.simulator import GearSimulator
 from swg_actuator.model.parameters import GEAR_SCHEMA
 from swg_actuator.robot.spec import JointSpec, RobotSpec, validate_joint

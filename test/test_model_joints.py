@@ -30,7 +30,7 @@ from swg_actuator.control import drive
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model import joints as kernel
 from swg_actuator.model.parameters import preset
-from swg_actuator.model.robot_simulator import RobotSimulator
+from swg_actuator.robot.simulator import RobotSimulator
 from swg_actuator.model.simulator import GearSimulator
 from swg_actuator.robot.spec import JointSpec, RobotSpec, single_joint_robot, validate_joint
 from swg_actuator.schema import ParameterError

@@ -103,7 +103,7 @@ def test_entering_the_thermal_mode_live_starts_from_the_gear_temperature():
 def test_robot_joint_heats_to_losses_times_resistance():
     # One joint in torque mode (CST: T_m = T_cmd/i), steady spin, τ = 2 s: after 40 s the
     # rise is P·R_th with P = T_m·ω_m, the power put in at the motor (sampled loss, 1 %).
-    from swg_actuator.model.robot_simulator import RobotSimulator
+    from swg_actuator.robot.simulator import RobotSimulator
     from swg_actuator.robot.spec import single_joint_robot
     r_th = 2.0
     spec = single_joint_robot({'thermal.mode': 'thermal', 'gear.backlash': 0.0,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from swg_actuator.model.robot_simulator import RobotSimulator
+from swg_actuator.robot.simulator import RobotSimulator
 from swg_actuator.robot.batch import simulate_robot
 from swg_actuator.robot.spec import JointSpec, RobotSpec, validate_joint
 

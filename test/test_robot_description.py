@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from swg_actuator.model.catalog import CATALOG_PRESETS
-from swg_actuator.model.robot_simulator import RobotSimulator
+from swg_actuator.robot.simulator import RobotSimulator
 from swg_actuator.robot.description import load_robot_description, RobotDescriptionError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -1343,3 +1343,10 @@ def advance(x, p, motor_torque, load_torque, h, stats):
     stats[S_EVENTS] += events
     stats[S_UNLOCATED] += unlocated
     return tm
+
+
+# Public names of the kernel pieces the live re-mapping (model.simulator) evaluates from
+# Python: the relative-angle geometry, the stiffness segment and the strain energy.
+geometry = _geometry
+segment = _segment
+strain_energy = _strain_energy

@@ -37,7 +37,7 @@ from swg_actuator.model import dynamics as dyn
 from swg_actuator.model.parameters import CHECK_PERIOD, to_vector, validate
 from swg_actuator.model.thermal import is_thermal, ThermalNode
 
-__all__ = ['GearSimulator']
+__all__ = ['GearSimulator', 'remap_state']
 
 
 class GearSimulator:
@@ -153,7 +153,7 @@ class GearSimulator:
             # Entering the thermal mode (or staying fixed): the gear starts where it was.
             self.thermal = ThermalNode(self.values['temperature'])
         new_p = self._pack(new_values)
-        self.x = _remap_state(self.x, self.p, new_p)
+        self.x = remap_state(self.x, self.p, new_p)
         self.values = new_values
         self.p = new_p
         return new_values
@@ -206,10 +206,16 @@ class GearSimulator:
 def _strain_energy(de: float, p: np.ndarray) -> float:
     """Strain energy W(|Δe|) of the elastic law (J), no ripple factor."""
     a = abs(de)
-    return dyn._strain_energy(a, dyn._segment(a, p), p)
+    return dyn.strain_energy(a, dyn.segment(a, p), p)
 
 
-def _remap_state(x: np.ndarray, old_p: np.ndarray, new_p: np.ndarray) -> np.ndarray:
+def remap_state(x: np.ndarray, old_p: np.ndarray, new_p: np.ndarray) -> np.ndarray:
+    """Return state ``x`` re-mapped from parameters ``old_p`` to ``new_p``, energy kept.
+
+    The rules of the module docstring: each kinetic energy kept by scaling ω, the
+    mesh potential U kept by re-solving the deflection, the gap clamped into a new
+    backlash.  Used by both simulators (one gear, every robot joint).
+    """
     y = x.copy()
     for w, j in ((dyn.X_WI, dyn.P_JI), (dyn.X_WO, dyn.P_JO)):
         y[w] = x[w] * math.sqrt(old_p[j] / new_p[j])
@@ -226,7 +232,7 @@ def _remap_state(x: np.ndarray, old_p: np.ndarray, new_p: np.ndarray) -> np.ndar
     target = dyn.mesh_potential(x, old_p)
     ti = x[dyn.X_TI]
     for _ in range(100):
-        g = dyn._geometry(ti, theta_o, new_p)[3]
+        g = dyn.geometry(ti, theta_o, new_p)[3]
         new_de = _solve_deflection(target / g, abs(de), new_p)
         new_delta = side * (beta + new_de)
         ti_new = _solve_input_angle(theta_o, new_delta, ti, new_p)
@@ -244,7 +250,7 @@ def _solve_input_angle(theta_o: float, delta: float, guess: float, p: np.ndarray
         return theta_o + delta
     th = guess
     for _ in range(100):
-        e, a_i = dyn._geometry(th, theta_o, p)[:2]
+        e, a_i = dyn.geometry(th, theta_o, p)[:2]
         step = (th - theta_o - e - delta) / a_i
         th -= step
         if abs(step) <= 1e-16 * max(1.0, abs(th)):

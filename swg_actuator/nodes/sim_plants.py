@@ -39,7 +39,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from swg_actuator.model.ratings import RatingMonitor, ratings_from_values
-from swg_actuator.model.robot_simulator import RobotSimulator
+from swg_actuator.robot.simulator import RobotSimulator
 from swg_actuator.model.joints import (O_EFFORT, O_MOTOR_POSITION, O_MOTOR_TORQUE,
                                        O_MOTOR_VELOCITY, O_POSITION, O_VELOCITY)
 from swg_actuator.model.simulator import GearSimulator

@@ -23,7 +23,7 @@ from typing import Iterable, List, Sequence, Tuple
 
 import numpy as np
 
-from swg_actuator.model.robot_simulator import RobotSimulator
+from swg_actuator.robot.simulator import RobotSimulator
 from swg_actuator.robot.spec import RobotSpec
 
 __all__ = ['RobotRun', 'simulate_robot', 'Command']

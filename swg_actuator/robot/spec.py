@@ -1,6 +1,6 @@
 """What a simulated robot is: its joints, each a strain-wave gear with a servo drive.
 
-A :class:`RobotSpec` is what :class:`~swg_actuator.model.robot_simulator.RobotSimulator`
+A :class:`RobotSpec` is what :class:`~swg_actuator.robot.simulator.RobotSimulator`
 and sim_node are built from, whether it came from a URDF ``<ros2_control>`` tag
 (:mod:`swg_actuator.robot.description`) or from the single-gear parameters
 (:func:`single_joint_robot`).  A joint's values are one flat mapping of the gear

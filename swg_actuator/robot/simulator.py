@@ -26,7 +26,7 @@ from swg_actuator.control import drive
 from swg_actuator.model import dynamics as dyn
 from swg_actuator.model import joints as kernel
 from swg_actuator.model.parameters import CHECK_PERIOD, output_referred, to_vector
-from swg_actuator.model.simulator import _remap_state
+from swg_actuator.model.simulator import remap_state
 from swg_actuator.model.thermal import dissipation_rate, is_thermal, ThermalNode
 from swg_actuator.robot.spec import RobotSpec, validate_joint
 
@@ -171,7 +171,7 @@ class RobotSimulator:
             self.thermal[joint] = ThermalNode(self.values[joint]['temperature'])
         self.values[joint] = new_values
         self._pack(joint)
-        self.X[joint] = _remap_state(self.X[joint], old_p, self.P[joint])
+        self.X[joint] = remap_state(self.X[joint], old_p, self.P[joint])
 
 
 _COMMAND_COLUMN = {'position': drive.U_POSITION, 'velocity': drive.U_VELOCITY,
