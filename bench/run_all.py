@@ -9,7 +9,9 @@ BENCHES = [
     ['bench_joints.py'],
     ['bench_sweep.py'],
     ['bench_loop.py', '--duration', '10'],
+    ['bench_robot_loop.py', '--duration', '10'],
     ['bench_recorder.py', '--duration', '10', '--rates', '1000'],
+    ['bench_soak.py', '--duration', '600'],
 ]
 
 
