@@ -79,3 +79,22 @@ def test_catalog_presets_reproduce_the_published_efficiency_at_rated_torque(name
         eta_sim = f_o * sim.output_velocity ** 2 / (t_m * sim.motor_velocity)
         worst = max(worst, abs(eta_sim / eta - 1.0))
     assert worst < 0.05
+
+
+def test_kernel_agrees_with_the_event_located_reference():
+    # Efficiency (forward, back-driving, the fade), no-load drag and the article's backlash
+    # under a reversing motor torque with a load: power flows both ways, the speed
+    # crosses 0; 10 ms periods for 1 s, kernel against reference.integrate_held_lossy.
+    from swg_actuator.model.parameters import ARCMIN
+    from swg_actuator.model.reference import integrate_held_lossy
+    sim = _lossy_gear(**{'gear.backlash': 8 * ARCMIN, 'output.viscous_friction': 2.0,
+                         'motor.no_load_torque': 0.05, 'lubricant': 'none'})
+    x_ref = sim.x.copy()
+    worst = 0.0
+    for k in range(100):
+        motor = 1.0 * math.sin(2.0 * math.pi * 2.0 * k * 0.01)
+        sim.step(motor, 5.0, 0.01)
+        x_ref, _ = integrate_held_lossy(x_ref, sim.p, motor * 80.0, 5.0, 0.01)
+        worst = max(worst, abs(sim.x[dyn.X_TO] - x_ref[dyn.X_TO]),
+                    abs(sim.x[dyn.X_TI] - x_ref[dyn.X_TI]))
+    assert worst <= 1e-6, f'kernel vs reference: {worst:.3g} rad'

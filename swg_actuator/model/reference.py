@@ -74,13 +74,13 @@ from swg_actuator.model.dynamics import (
     P_PIECEWISE, P_RATIO, P_RIPPLE, P_RIPPLE1, P_RIPPLE1_PHASE, P_RIPPLE_PHASE, P_RIPPLEO,
     P_PRELOAD, P_RIPPLEO_PHASE, P_SIGMA, P_STATIC, P_T1, P_T2, P_TCI, P_TCO,
     P_TE, P_TE1, P_TE1_PHASE, P_TE_PHASE, P_TEO, P_TEO_PHASE, P_TH, P_TLIM, P_VS_I, P_VS_O,
-    P_VST_I, P_VST_O,
+    P_VST_I, P_VST_O, P_STICK, P_ETA_F, P_ETA_B, P_PTH, P_NL, P_NL_W0,
     X_TI, X_TO, X_WI, X_WO, X_Z)
 from swg_actuator.model.parameters import to_vector, validate
 
 __all__ = ['RTOL', 'ATOL', 'METHOD', 'FREE', 'DAMPED', 'LIMITED', 'SEPARATING',
            'regime', 'rhs', 'mesh_torque', 'energy', 'power', 'surfaces', 'integrate_held',
-           'energy_ledger', 'simulate_reference', 'stick_regime', 'integrate_held_stick']
+           'energy_ledger', 'simulate_reference', 'stick_regime', 'integrate_held_lossy']
 
 #: Default relative and absolute tolerance of the reference integration.
 RTOL = 1e-11
@@ -656,13 +656,17 @@ def simulate_reference(values: Optional[Mapping[str, Any]], scenario, state=None
     return Trajectory(data, full, scenario, {'events': float(events)})
 
 
-# -- Stick/slip friction (friction.model stick_slip), its own regime --------------------
+# -- The losses: stick/slip friction, meshing efficiency, no-load drag ------------------
 #
-# Written from the Karnopp rule, independently of the kernel's _advance_lossy: each
-# shaft slides (s = sgn ω) or, at ω = 0, sticks while its net torque without friction
-# |n| ≤ T_s.  Sliding friction is the Stribeck level T_c + (T_s − T_c)e^{−(ω/ω_st)²}
-# against the motion; a stuck shaft has ω̇ = 0.  Its switching surfaces: ω = 0 while
-# sliding (then ω is set to 0 and the shaft sticks if |n| ≤ T_s), n ∓ T_s = 0 while stuck.
+# Written from the laws, independently of the kernel's _advance_lossy.  Stick/slip
+# (Karnopp): each shaft slides (s = sgn ω) or, at ω = 0, sticks while its net torque
+# without friction |n| ≤ T_s; sliding friction is the Stribeck level
+# T_c + (T_s − T_c)e^{−(ω/ω_st)²} against the motion, a stuck shaft has ω̇ = 0.
+# Efficiency: with P = T_o·ω_i (T_o the mesh torque on the output) the input shaft
+# carries the extra T_o(1/η_f − 1) for P > 0 and −T_o(1 − η_b) for P < 0, times
+# min(1, |P|/P_th).  No-load drag on the input: T_NL·ω(ω² + ω_s²)^(−1/6)·ω_0^(−2/3).
+# Switching surfaces: ω = 0 while sliding (then ω is set to 0 and the shaft sticks if
+# |n| ≤ T_s), n ∓ T_s while stuck, and P, P ∓ P_th with an efficiency below 1.
 
 def _no_coulomb(p):
     q = p.copy()
@@ -687,14 +691,42 @@ def _stick_side(w, n, ts):
 
 
 def stick_regime(x, p, t_in, t_load):
-    """Friction regimes (s_i, s_o) of ``x``: −1/+1 sliding, 0 stuck."""
+    """Friction regimes (s_i, s_o) of ``x``: −1/+1 sliding, 0 stuck (0, 0 without stick/slip)."""
+    if p[P_STICK] == 0.0:
+        return 0, 0
     n_i, n_o = _stick_net(x, p, regime(x, p), t_in, t_load)
     return (_stick_side(x[X_WI], n_i, p[P_TCI] * p[P_STATIC]),
             _stick_side(x[X_WO], n_o, p[P_TCO] * p[P_STATIC]))
 
 
+def _efficiency_on(p):
+    return p[P_ETA_F] < 1.0 or p[P_ETA_B] < 1.0
+
+
+def _mesh_power(x, p, reg):
+    """P = T_o·ω_i, the power the input puts into the mesh (W), and T_o (N·m)."""
+    t_o = _mesh_forces(x, p, reg)[1]
+    return t_o * x[X_WI], t_o
+
+
+def _input_losses(x, p, reg):
+    """Efficiency loss and no-load drag on the input shaft (N·m, opposing)."""
+    loss = 0.0
+    if _efficiency_on(p):
+        power, t_o = _mesh_power(x, p, reg)
+        full = t_o * (1.0 / p[P_ETA_F] - 1.0) if power >= 0.0 else -t_o * (1.0 - p[P_ETA_B])
+        loss += full * min(1.0, abs(power) / p[P_PTH])
+    if p[P_NL] != 0.0:
+        w = x[X_WI]
+        loss += p[P_NL] * w * (w * w + p[P_VS_I] ** 2) ** (-1.0 / 6.0) * p[P_NL_W0]
+    return loss
+
+
 def _stick_rhs(t, x, p, q, reg, fr, t_in, t_load):
     dx = rhs(x, q, reg, t_in, t_load)          # q: p with the tanh Coulomb terms off
+    dx[1] -= _input_losses(x, p, reg) / p[P_JI]
+    if p[P_STICK] == 0.0:
+        return dx
     for k, (w, tc, vst, j) in enumerate(((X_WI, P_TCI, P_VST_I, P_JI),
                                          (X_WO, P_TCO, P_VST_O, P_JO))):
         if fr[k] == 0:
@@ -707,20 +739,25 @@ def _stick_rhs(t, x, p, q, reg, fr, t_in, t_load):
 
 def _stick_surfaces(x, p, reg, fr, t_in, t_load):
     out = list(surfaces(x, p, reg))
-    n = _stick_net(x, p, reg, t_in, t_load)
-    for k, (w, tc) in enumerate(((X_WI, P_TCI), (X_WO, P_TCO))):
-        ts = p[tc] * p[P_STATIC]
-        out += [x[w]] if fr[k] != 0 else [n[k] - ts, n[k] + ts]
+    if p[P_STICK] != 0.0:
+        n = _stick_net(x, p, reg, t_in, t_load)
+        for k, (w, tc) in enumerate(((X_WI, P_TCI), (X_WO, P_TCO))):
+            ts = p[tc] * p[P_STATIC]
+            out += [x[w]] if fr[k] != 0 else [n[k] - ts, n[k] + ts]
+    # In the gap and while separating T_o = 0, so P ≡ 0: no surface there.
+    if _efficiency_on(p) and reg[0] != 0 and reg[1] != SEPARATING:
+        power = _mesh_power(x, p, reg)[0]
+        out += [power - p[P_PTH], power, power + p[P_PTH]]
     return out
 
 
-def integrate_held_stick(x0, p, t_in, t_load, duration, method=METHOD, rtol=RTOL,
+def integrate_held_lossy(x0, p, t_in, t_load, duration, method=METHOD, rtol=RTOL,
                          atol=ATOL, max_events=100000):
-    """:func:`integrate_held` for ``friction.model: stick_slip`` (packed P_STICK = 1).
+    """:func:`integrate_held` with the losses: stick/slip, efficiency, no-load drag.
 
     Returns the state at ``duration`` and the number of located switches.
     """
-    q = _no_coulomb(p)
+    q = _no_coulomb(p) if p[P_STICK] != 0.0 else p
     x = np.array(x0, dtype=float)
     t = 0.0
     events = 0
