@@ -98,3 +98,30 @@ def test_kernel_agrees_with_the_event_located_reference():
         worst = max(worst, abs(sim.x[dyn.X_TO] - x_ref[dyn.X_TO]),
                     abs(sim.x[dyn.X_TI] - x_ref[dyn.X_TI]))
     assert worst <= 1e-6, f'kernel vs reference: {worst:.3g} rad'
+
+
+def test_dissipated_power_closes_the_energy_rate_with_every_loss_on():
+    # dE/dt along the model's own field (rhs_auto) = P_in − P_loss at states of a run with
+    # efficiency, no-load drag and stick/slip friction on both shafts (sliding states).
+    import numpy as np
+    from swg_actuator.model.parameters import ARCMIN
+    sim = _lossy_gear(**{'gear.backlash': 8 * ARCMIN, 'output.viscous_friction': 2.0,
+                         'motor.no_load_torque': 0.05, 'friction.model': 'stick_slip',
+                         'output.coulomb_friction': 1.0, 'motor.coulomb_friction': 0.01,
+                         'friction.static_ratio': 1.5})
+    checked = 0
+    for k in range(300):
+        motor = 1.0 * math.sin(2.0 * math.pi * 2.0 * k * 0.005)
+        sim.step(motor, 5.0, 0.005)
+        x = sim.x.copy()
+        if x[dyn.X_WI] == 0.0 or x[dyn.X_WO] == 0.0:
+            continue
+        t_in = sim.applied_motor_torque * sim.ratio
+        f = dyn.rhs_auto(x, sim.p, t_in, 5.0)
+        eps = 1e-7
+        de = (dyn.mechanical_energy(x + eps * f, sim.p)
+              - dyn.mechanical_energy(x - eps * f, sim.p)) / (2.0 * eps)
+        p_in, p_loss = dyn.dissipated_power(x, sim.p, t_in, 5.0)
+        assert de == pytest.approx(p_in - p_loss, rel=1e-5, abs=1e-6)
+        checked += 1
+    assert checked > 200 and np.isfinite(sim.x).all()

@@ -691,7 +691,27 @@ def dissipated_power(x, p, t_in, t_load):
         elif mode == LIMITED:
             tg = 2.0 * tc
         loss += (tg - (tc - z)) * ddelta
+    if p[P_LOSSY] != 0.0:
+        loss += _loss_power(ti, wi, to, wo, z, p, side, mode, seg, hdir)
     return t_in * wi - t_load * wo, loss
+
+
+@njit(cache=True, error_model='numpy')
+def _loss_power(ti, wi, to, wo, z, p, side, mode, seg, hdir):
+    """Power of the losses (W) for :func:`dissipated_power`, see _advance_lossy's block.
+
+    (T_eff + T_NL)·ω_i for the efficiency loss and the no-load drag; in stick/slip mode
+    the Stribeck level times |ω| on each sliding shaft replaces the tanh law counted
+    above (a stuck shaft has ω = 0 and dissipates nothing).
+    """
+    tg = _rhs(ti, wi, to, wo, z, p, side, mode, seg, hdir, 0.0, 0.0)[5]
+    out = (_mesh_loss(tg, wi, p) + _no_load(wi, p)) * wi
+    if p[P_STICK] != 0.0:
+        out += (_stribeck_level(wi, p[P_TCI], p[P_STATIC], p[P_VST_I]) * abs(wi)
+                - _friction(wi, p[P_TCI], p[P_STATIC], p[P_VST_I], p[P_VS_I]) * wi)
+        out += (_stribeck_level(wo, p[P_TCO], p[P_STATIC], p[P_VST_O]) * abs(wo)
+                - _friction(wo, p[P_TCO], p[P_STATIC], p[P_VST_O], p[P_VS_O]) * wo)
+    return out
 
 
 def _harmonic_bounds(p):
