@@ -166,8 +166,9 @@ GEAR_SCHEMA = Schema('sim_node gear physics', (
               'Stribeck velocity, at each shaft (motor side at the motor)',
               symbol='ω_st', minimum=1.0e-6, maximum=1.0e3),
     ParamSpec('friction.stick_velocity', 0.01, 'rad/s',
-              'Coulomb regularisation: friction is T_c·tanh(ω/ω_s); below ω_s a shaft '
-              'under a torque smaller than T_c creeps instead of sticking exactly',
+              'Coulomb regularisation of friction.model smooth: friction is T_c·tanh(ω/ω_s), '
+              'so a shaft under a torque below T_s creeps; with stick_slip only the rounding '
+              'of the no-load drag at rest',
               symbol='ω_s', minimum=1.0e-6, maximum=10.0),
     ParamSpec('friction.model', 'smooth', '',
               'Coulomb/Stribeck friction law: smooth (tanh-regularised, a shaft below '
