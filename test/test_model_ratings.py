@@ -107,3 +107,23 @@ def test_a_simulated_overload_is_counted():
     assert c['repeated_peak_exceedances'] == 1 and c['momentary_peak_events'] == 0
     assert c['peak_gear_torque_Nm'] == pytest.approx(200.0, rel=0.02)
     assert m.level == WARN
+
+
+def test_rating_bank_counts_exactly_what_per_joint_monitors_count():
+    """The vectorized front only skips periods no monitor would count."""
+    import numpy as np
+    from swg_actuator.model.ratings import RatingBank
+    ratings = [TorqueRatings(10, 30, 50, 100), TorqueRatings(0, 0, 0, 0),
+               TorqueRatings(5, 8, 20, 40)]
+    bank = RatingBank([RatingMonitor(r) for r in ratings])
+    alone = [RatingMonitor(r) for r in ratings]
+    rng = np.random.default_rng(7)
+    for _ in range(3000):
+        torques = rng.normal(0.0, 12.0, size=3)
+        bank.update(torques, 1e-3)
+        for m, t in zip(alone, torques):
+            m.update(float(t), 1e-3)
+    bank.sync()
+    for m, ref in zip(bank.monitors, alone):
+        assert m.counts() == ref.counts()
+    assert bank.level == max(m.level for m in alone)

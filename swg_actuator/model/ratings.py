@@ -32,9 +32,12 @@ from dataclasses import dataclass
 import math
 from typing import Any, Dict, Mapping
 
+import numpy as np
+
 from swg_actuator.schema import ParameterError
 
-__all__ = ['TorqueRatings', 'RatingMonitor', 'OK', 'WARN', 'ERROR', 'RATING_PARAMETERS',
+__all__ = ['TorqueRatings', 'RatingMonitor', 'RatingBank', 'OK', 'WARN', 'ERROR',
+           'RATING_PARAMETERS',
            'ratings_from_values', 'check_ratings']
 
 OK, WARN, ERROR = 0, 1, 2
@@ -214,3 +217,62 @@ class RatingMonitor:
             'rated_torque_Nm': r.rated, 'repeated_peak_torque_Nm': r.repeated_peak,
             'momentary_peak_torque_Nm': r.momentary_peak, 'ratcheting_torque_Nm': r.ratcheting,
         }
+
+
+class RatingBank:
+    """The rating monitors of several joints, fed once per period in one array call.
+
+    Most periods no joint is near a rating: a vectorized test of |T_g| against each
+    joint's lowest rated level (and whether it is inside an episode) picks the joints
+    whose monitor must count; the peak torque is tracked for all of them as an array
+    and merged into the monitors when they are read (:meth:`sync`).
+
+    Parameters
+    ----------
+    monitors : sequence of RatingMonitor
+        One per joint, in joint order.
+    """
+
+    def __init__(self, monitors):
+        self.monitors = list(monitors)
+        self.peak = np.zeros(len(self.monitors))
+        self.faulted = False
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Re-read the monitors' ratings (after a configure or reset)."""
+        self.lowest = np.array([min([x for x in (m.ratings.rated, m.ratings.repeated_peak,
+                                                 m.ratings.momentary_peak, m.ratings.ratcheting)
+                                     if x > 0.0] or [math.inf]) for m in self.monitors])
+        self.inside = np.array([any(m._above) for m in self.monitors], dtype=bool)
+        self.faulted = any(m.faulted for m in self.monitors)
+
+    def update(self, torques: np.ndarray, dt: float) -> None:
+        """Account one period of every joint's gear torque ``torques`` (N·m)."""
+        a = np.abs(torques)
+        np.fmax(self.peak, a, out=self.peak)      # fmax: a NaN torque is not a peak
+        busy = (a > self.lowest) | self.inside
+        if not busy.any():
+            return
+        for j in np.flatnonzero(busy):
+            m = self.monitors[j]
+            m.update(float(torques[j]), dt)
+            self.inside[j] = any(m._above)
+            self.faulted = self.faulted or m.faulted
+
+    def sync(self) -> None:
+        """Merge the tracked peaks into the monitors (before reading their counts)."""
+        for m, p in zip(self.monitors, self.peak):
+            m.peak_torque = max(m.peak_torque, float(p))
+
+    def reset(self) -> None:
+        """Clear every monitor's counts and a latched fault."""
+        for m in self.monitors:
+            m.reset()
+        self.peak[:] = 0.0
+        self.refresh()
+
+    @property
+    def level(self) -> int:
+        """Return the worst joint's level."""
+        return max(m.level for m in self.monitors)

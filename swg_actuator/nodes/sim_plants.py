@@ -38,7 +38,7 @@ from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-from swg_actuator.model.ratings import RatingMonitor, ratings_from_values
+from swg_actuator.model.ratings import RatingBank, RatingMonitor, ratings_from_values
 from swg_actuator.robot.simulator import RobotSimulator
 from swg_actuator.model.joints import (O_EFFORT, O_MOTOR_POSITION, O_MOTOR_TORQUE,
                                        O_MOTOR_VELOCITY, O_POSITION, O_VELOCITY)
@@ -212,7 +212,10 @@ class RobotPlant:
     def __init__(self, node, spec, runtime):
         self.spec = spec
         self.sim = RobotSimulator(spec)
-        self.ratings = [RatingMonitor(ratings_from_values(v)) for v in self.sim.values]
+        # One vectorized front for all joints' monitors: the real-time path tests the
+        # torques as an array and counts only the joints near a rating.
+        self.ratings = RatingBank([RatingMonitor(ratings_from_values(v))
+                                   for v in self.sim.values])
         hw = spec.hardware
         states_topic = runtime['joint_states_topic'] or hw.get('joint_states_topic',
                                                                '/robot_joint_states')
@@ -237,8 +240,9 @@ class RobotPlant:
         self.router.bounds.update(position=runtime['max_position_command'],
                                   velocity=runtime['max_velocity_command'],
                                   effort=runtime['max_effort_command'])
-        for monitor, v in zip(self.ratings, self.sim.values):
+        for monitor, v in zip(self.ratings.monitors, self.sim.values):
             monitor.configure(ratings_from_values(v), v['gear.ratcheting_fault'])
+        self.ratings.refresh()
 
     def problems(self) -> bool:
         """Return True once commands named joints the robot does not have."""
@@ -261,7 +265,7 @@ class RobotPlant:
 
     def accept(self, triples) -> None:
         """Hold the commanded values (ignored while a ratcheting fault holds)."""
-        if self._faulted():
+        if self.ratings.faulted:
             return
         for j, interface, value in triples:
             self.sim.set_command(j, interface, value)
@@ -276,19 +280,14 @@ class RobotPlant:
         ``load`` (the single-gear load topic) is not applied: per-joint loads come with
         the rigid-body coupling of the output sides.
         """
-        if self._faulted():
+        if self.ratings.faulted:
             self.timeout()
         self.sim.step(dt)
-        out = self.sim.outputs()
-        for j, monitor in enumerate(self.ratings):
-            monitor.update(out[j, O_EFFORT], dt)
-
-    def _faulted(self) -> bool:
-        return any(m.faulted for m in self.ratings)
+        self.ratings.update(self.sim.outputs()[:, O_EFFORT], dt)
 
     def gear_level(self) -> int:
         """Return the ``sim_node: gear`` level: the worst joint's torque-rating level."""
-        return max(m.level for m in self.ratings)
+        return self.ratings.level
 
     def publish(self, sec, nsec, full=True) -> None:
         """Publish the joints' and the motors' states."""
@@ -308,18 +307,20 @@ class RobotPlant:
         out = self.sim.outputs()
         per = {}
         temps = self.sim.gear_temperatures()
+        self.ratings.sync()
+        monitors = self.ratings.monitors
         worst = ''
         for j, name in enumerate(self.spec.names):
             per[f'{name}.gear_torque_Nm'] = float(out[j, O_EFFORT])
             per[f'{name}.position_rad'] = float(out[j, O_POSITION])
             per[f'{name}.gear_temperature_C'] = float(temps[j])
-            counts = self.ratings[j].counts()
+            counts = monitors[j].counts()
             for key in ('torque_rating_level', 'peak_gear_torque_Nm', 'periods_above_rated',
                         'repeated_peak_exceedances', 'momentary_peak_events',
                         'ratcheting_events', 'ratcheting_fault'):
                 per[f'{name}.{key}'] = counts[key]
-            if self.ratings[j].level and not worst:
-                worst = f'; {name}: {self.ratings[j].message()}'
+            if monitors[j].level and not worst:
+                worst = f'; {name}: {monitors[j].message()}'
         return f'{len(self.spec.joints)} joints{worst}', per
 
     def command_counts(self):
@@ -332,5 +333,4 @@ class RobotPlant:
     def reset(self) -> None:
         """Return every joint to its initial state, drives holding position; clear ratings."""
         self.sim.reset()
-        for monitor in self.ratings:
-            monitor.reset()
+        self.ratings.reset()
