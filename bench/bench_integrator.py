@@ -14,7 +14,7 @@ Rows:
    zero-order-hold loop (one ``solve_ivp`` call per control period, the
    compiled ``dynamics.rhs_auto`` as its right-hand side, so scipy gets the
    fastest right-hand side available).  Both are compared with the
-   event-located reference (:mod:`swg_actuator.model.reference`, DOP853,
+   event-located reference (:mod:`swg_actuator.reference`, DOP853,
    rtol 1e-11).  Real-time factor RTF = simulated s / wall s.
 2. Sweep: 1000 parameter variants (damping × backlash × stiffness) of a 2 s
    closed-loop sine through :func:`swg_actuator.scenario.simulate_many` on 2
@@ -49,7 +49,7 @@ from swg_actuator.control.parameters import (  # noqa: E402
 from swg_actuator.control.signals import signal_value  # noqa: E402
 from swg_actuator.model import dynamics as dyn  # noqa: E402
 from swg_actuator.model.parameters import preset, to_vector  # noqa: E402
-from swg_actuator.model.reference import simulate_reference  # noqa: E402
+from swg_actuator.reference import simulate_reference  # noqa: E402
 from swg_actuator.scenario import Scenario, simulate, simulate_many  # noqa: E402
 
 __all__ = ['lsoda_closed_loop', 'main']

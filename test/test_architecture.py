@@ -37,7 +37,7 @@ LAYERS = {
     'model': 2,
     'robot': 3,
     'loop': 4,
-    'scenario': 5,
+    'scenario': 5, 'reference': 5,
     'analysis': 6,
     'bag': 7,
     'study': 8,
@@ -50,13 +50,7 @@ NO_PEER_IMPORTS = {'cli'}
 #: The known exceptions, each an exact (importer, imported[, name]) edge.  Nothing else
 #: may break a rule, and an entry that no longer occurs fails the test (so it is removed
 #: with the fix).
-KNOWN_UPWARD = {
-    # The reference solver replays a closed-loop batch run and returns a
-    # scenario.Trajectory: it belongs above scenario (e.g. a scenario-level
-    # reference module); it is to be moved, model/reference.py is not to import
-    # scenario.
-    ('swg_actuator.model.reference', 'swg_actuator.scenario'),
-}
+KNOWN_UPWARD = set()
 KNOWN_PRIVATE = set()
 
 

@@ -86,7 +86,7 @@ def test_kernel_agrees_with_the_event_located_reference():
     # under a reversing motor torque with a load: power flows both ways, the speed
     # crosses 0; 10 ms periods for 1 s, kernel against reference.integrate_held_lossy.
     from swg_actuator.model.parameters import ARCMIN
-    from swg_actuator.model.reference import integrate_held_lossy
+    from swg_actuator.reference import integrate_held_lossy
     sim = _lossy_gear(**{'gear.backlash': 8 * ARCMIN, 'output.viscous_friction': 2.0,
                          'motor.no_load_torque': 0.05, 'lubricant': 'none'})
     x_ref = sim.x.copy()

@@ -83,7 +83,7 @@ def test_kernel_agrees_with_the_event_located_reference():
     # Both shafts with friction, the article's 8′ backlash, a load that reverses every
     # 0.25 s at 1.3·T_s and a small motor torque: slides, stops, sticks, breaks away
     # again, and the teeth cross the gap; 10 ms periods, 1.5 s.
-    from swg_actuator.model.reference import integrate_held_lossy
+    from swg_actuator.reference import integrate_held_lossy
     t_s = RATIO_S * T_C
     sim = _gear('stick_slip', **{'output.viscous_friction': 0.5, 'gear.backlash': 8 * ARCMIN})
     x_ref = sim.x.copy()

@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from swg_actuator.model import dynamics as dyn
-from swg_actuator.model import reference as ref
+from swg_actuator import reference as ref
 from swg_actuator.model.parameters import ARCMIN, preset, to_vector, validate
 from swg_actuator.model.simulator import GearSimulator
 from swg_actuator.schema import ParameterError

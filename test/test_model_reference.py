@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from swg_actuator.model import dynamics as dyn
-from swg_actuator.model import reference as ref
+from swg_actuator import reference as ref
 from swg_actuator.model.parameters import preset, to_vector
 from swg_actuator.scenario import Scenario
 

@@ -13,7 +13,7 @@ catalog_piecewise      1 s sine (K1/K2/K3, Coulomb/Stribeck,       1e-6
                        Dahl hysteresis, ripple, TE)
 =====================  ==========================================  =========
 
-The reference (:mod:`swg_actuator.model.reference`) runs the same
+The reference (:mod:`swg_actuator.reference`) runs the same
 zero-order-hold controller timing with scipy DOP853 at rtol 1e-11.  The
 controller is the batch kernel's own law, so both see the same commands as
 long as the states agree.  Each gear runs with its controller preset
@@ -29,7 +29,7 @@ import pytest
 
 from swg_actuator.control.parameters import CONTROLLER_PRESETS
 from swg_actuator.model.parameters import preset
-from swg_actuator.model.reference import simulate_reference
+from swg_actuator.reference import simulate_reference
 from swg_actuator.scenario import COLUMNS, Scenario, simulate, simulate_many
 
 
