@@ -51,7 +51,8 @@ def test_records_without_loss_publishes_lag_and_closes_on_sigint(ros_env, tmp_pa
     bag = tmp_path / 'run'
     node = subprocess.Popen(
         [sys.executable, '-m', 'swg_actuator.nodes.analyzer_node', '--ros-args',
-         '-p', f'bag_path:={bag}', '-p', 'window_periods:=4.0', '-p', 'publish_rate:=4.0'],
+         '-p', f'bag_path:={bag}', '-p', 'window_periods:=4.0', '-p', 'publish_rate:=4.0',
+         '-p', 'ratio:=80.0'],
         env=ros_env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     pub = None
     probe = Node('analyzer_test_probe')
@@ -201,7 +202,8 @@ def test_parameter_services_answer_while_an_analysis_runs(tmp_path):
     probe = Probe('param_latency_probe')
     diags = probe.collect(DiagnosticArray, '/diagnostics')
     # a long window over 1 kHz data makes each analysis slow (hundreds of ms)
-    ana = NodeProcess('analyzer_node', ['-p', 'record:=false', '-p', 'window_periods:=100.0',
+    ana = NodeProcess('analyzer_node', ['-p', 'record:=false', '-p', 'ratio:=80.0',
+                                        '-p', 'window_periods:=100.0',
                                         '-p', 'excitation_frequency:=0.5',
                                         '-p', 'publish_rate:=50.0'], log_dir=tmp_path)
     pub = None

@@ -69,7 +69,7 @@ class AnalyzerNode(Node):
         self.recorder.write_error = error
         self.worker = AnalysisWorker(OnlineAnalyzer(
             window_periods=v['window_periods'], excitation_frequency=v['excitation_frequency'],
-            ratio=v['ratio']), self._on_outcome)
+            ratio=v['ratio'] or None), self._on_outcome)   # 0: not known until sim_node says
         self.loop = RecorderLoop(self, self._on_message, self.recorder.lost, self._on_error)
         self._lag_pub = self.create_publisher(Float64, 'analysis/phase_lag', 10)
         self._diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)

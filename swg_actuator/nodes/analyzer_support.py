@@ -126,7 +126,7 @@ def analysis_status(outcome, ratio):
         if result.limit_cycle is not None:
             values.update({f'limit_cycle.{k}': v
                            for k, v in result.limit_cycle.as_dict().items()})
-    values['ratio'] = float(ratio)
+    values['ratio'] = float(ratio) if ratio else 0.0     # 0: not known (yet)
     values['analysis_ms'] = outcome.elapsed_s * 1e3
     return diag.status('analyzer_node: analysis', level, message, values)
 

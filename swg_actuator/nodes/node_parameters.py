@@ -231,9 +231,9 @@ def _analyzer_schema() -> Schema:
         ParamSpec('publish_rate', 2.0, 'Hz',
                   'Rate (steady clock) of analysis/phase_lag and /diagnostics',
                   minimum=0.1, maximum=50.0),
-        ParamSpec('ratio', 80.0, '1',
+        ParamSpec('ratio', 0.0, '1',
                   'Gear ratio i for the across-gear lag θ_m/i vs θ_o; 0 = read gear.ratio '
-                  'from sim_node (only at start-up)', symbol='i',
+                  'from sim_node (its one owner; only at start-up)', symbol='i',
                   minimum=-1000.0, maximum=1000.0),
     ) + _JOINT_NAMES)
 
