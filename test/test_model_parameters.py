@@ -33,7 +33,7 @@ def test_article_literal_keeps_the_listed_values_output_referred():
     p = to_vector(preset('article_literal'))
     assert p[dyn.P_JI] == pytest.approx(2.2e-4, rel=1e-12)
     assert p[dyn.P_FI] == pytest.approx(0.01, rel=1e-12)
-    # Input-side mode √(K/J_i) ≈ 6.7e3 rad/s, as the brief says.
+    # Input-side mode √(K/J_i) ≈ 6.7e3 rad/s, as the article's numbers give.
     assert math.sqrt(p[dyn.P_K] / p[dyn.P_JI]) == pytest.approx(6742, rel=1e-3)
 
 

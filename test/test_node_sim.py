@@ -180,7 +180,7 @@ def test_params_file_with_nested_yaml(probe, sim, tmp_path):
     probe.spin_until(lambda: probe.node.count_publishers('/joint_states') == 0, 10.0,
                      'the first sim_node to leave the graph')
     path = tmp_path / 'preset.yaml'
-    # The lead's generated layout: nested dicts for dotted names; integers where
+    # The generated layout: nested dicts for dotted names; integers where
     # a double is meant must be accepted too.
     path.write_text('sim_node:\n  ros__parameters:\n    gear:\n      ratio: 100\n'
                     '      backlash: 0.001\n    output:\n      inertia: 0.5\n'
