@@ -201,7 +201,8 @@ def test_parameter_services_answer_while_an_analysis_runs(tmp_path):
     from ros_harness import NodeProcess, Probe
     probe = Probe('param_latency_probe')
     diags = probe.collect(DiagnosticArray, '/diagnostics')
-    # a long window over 1 kHz data makes each analysis slow (hundreds of ms)
+    # a long window over 1 kHz data makes each analysis slow: tens of ms on a quiet
+    # machine, hundreds under load; at 50 Hz they run back to back on their thread
     ana = NodeProcess('analyzer_node', ['-p', 'record:=false', '-p', 'ratio:=80.0',
                                         '-p', 'window_periods:=100.0',
                                         '-p', 'excitation_frequency:=0.5',
@@ -221,7 +222,9 @@ def test_parameter_services_answer_while_an_analysis_runs(tmp_path):
                     if st.name.endswith('analysis') and st.message.startswith('phase lag'):
                         return float({kv.key: kv.value for kv in st.values}['analysis_ms'])
             return 0.0
-        probe.spin_until(lambda: analysis_ms() > 100.0, 90.0, 'an analysis of > 100 ms')
+        # How slow an analysis is depends on the machine (a quiet one does 30 s of
+        # 1 kHz data in tens of ms): wait for the analyses to run, not for a duration.
+        probe.spin_until(lambda: analysis_ms() > 10.0, 90.0, 'an analysis of > 10 ms')
         worst = 0.0
         for _ in range(10):
             t0 = time.monotonic()
