@@ -58,7 +58,7 @@ _STAMP_FIELDS = ('std_msgs/Header', 'builtin_interfaces/Time')
 
 
 def header_stamp_ns(data: bytes) -> Optional[int]:
-    """Return the leading stamp of a serialized message (ns), or None if too short.
+    """Return the header stamp at the start of a serialized message (ns), or None if too short.
 
     A message whose first field is a ``std_msgs/Header`` (or a ``builtin_interfaces/
     Time``, as rosgraph_msgs/Clock) starts, after the 4-byte encapsulation header,
