@@ -18,7 +18,8 @@ swg_arm's controllers.yaml rate and sim_node's).  Over ``--duration`` s it print
   topic in a ros2_control stack, so the benchmark adds none of its own);
 * the load average, since the machine is shared.
 
-Run: ``.venv/bin/python bench/bench_robot_loop.py --duration 10``
+Run: ``.venv/bin/python bench/bench_robot_loop.py --duration 10`` (``--publish-lead 0
+0.0003``: each robot once per sim_node ``publish_lead``, side by side).
 """
 
 import argparse
@@ -104,10 +105,12 @@ def _spin(ex, ctx):
         pass
 
 
-def run_robot(path, duration, rate, cm_rate, domain, warmup=2.0, extra_reader=False):
+def run_robot(path, duration, rate, cm_rate, domain, warmup=2.0, extra_reader=False,
+              publish_lead=None):
     """Run one robot for ``duration`` s and return its figures as a dict.
 
     ``extra_reader``: one more, reliable reader of the state topic (a recorder's QoS).
+    ``publish_lead``: sim_node's ``publish_lead`` (s; None: its default).
     """
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
@@ -117,7 +120,9 @@ def run_robot(path, duration, rate, cm_rate, domain, warmup=2.0, extra_reader=Fa
     stop_reader = _reliable_reader(hw.states_topic, domain) if extra_reader else None
     sim = subprocess.Popen([sys.executable, '-m', 'swg_actuator.nodes.sim_node', '--ros-args',
                             '--log-level', 'warn', '-p', f'robot_description:={path}',
-                            '-p', f'rate:={rate}'],
+                            '-p', f'rate:={rate}']
+                           + ([] if publish_lead is None
+                              else ['-p', f'publish_lead:={publish_lead!r}']),
                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     cm = None
 
@@ -164,6 +169,7 @@ def run_robot(path, duration, rate, cm_rate, domain, warmup=2.0, extra_reader=Fa
         return (np.diff(st[:, col]) - period_ns * per_stamp) * 1e-6
     return {
         'robot': path, 'joints': len(info.joints), 'duration_s': wall,
+        'publish_lead_s': publish_lead,
         'extra_reliable_reader': extra_reader,
         'sim_node_cpu_percent': 100.0 * cpu,
         'rate_hz': achieved, 'rate_error_percent': 100.0 * (achieved - rate) / rate,
@@ -187,8 +193,15 @@ def main(argv=None):
     ap.add_argument('--extra-reader', action='store_true',
                     help='also run each robot with one more, reliable reader of its state '
                          'topic (a recorder or ros2 topic echo), side by side')
+    ap.add_argument('--publish-lead', type=float, nargs='+', metavar='S',
+                    help='run each robot once per sim_node publish_lead value (s), side by '
+                         'side (default: once, with sim_node\'s default)')
     ap.add_argument('--json', help='also write the figures to this file')
     args = ap.parse_args(argv)
+    bad_lead = [x for x in args.publish_lead or () if not 0.0 <= x < 1.0 / args.rate]
+    if bad_lead:
+        print(f'publish-lead = {bad_lead[0]!r} refused: allowed 0 <= S < 1/rate', file=sys.stderr)
+        return 2
     if args.duration <= 0.0 or args.rate <= 0.0 or args.cm_rate <= 0:
         print(f'duration = {args.duration}, rate = {args.rate}, cm-rate = {args.cm_rate} '
               'refused: all must be positive', file=sys.stderr)
@@ -196,11 +209,16 @@ def main(argv=None):
     domain = (os.getpid() % 100) + 1
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     out = {'load_average_before': os.getloadavg(), 'robots': {}}
+    leads = args.publish_lead or [None]
     for label, path in ROBOTS.items():
-        out['robots'][label] = run_robot(path, args.duration, args.rate, args.cm_rate, domain)
-        if args.extra_reader:
-            out['robots'][label + ' + reliable reader'] = run_robot(
-                path, args.duration, args.rate, args.cm_rate, domain, extra_reader=True)
+        for lead in leads:
+            name = label if lead is None else f'{label}, publish_lead {lead:g} s'
+            out['robots'][name] = run_robot(path, args.duration, args.rate, args.cm_rate,
+                                            domain, publish_lead=lead)
+            if args.extra_reader:
+                out['robots'][name + ' + reliable reader'] = run_robot(
+                    path, args.duration, args.rate, args.cm_rate, domain,
+                    extra_reader=True, publish_lead=lead)
     out['load_average_after'] = os.getloadavg()
     text = json.dumps(out, indent=2)
     print(text)

@@ -1,11 +1,16 @@
-"""SimLoop with a fake plant: catch-up, lockstep answers, timeouts (no ROS, no threads)."""
+"""SimLoop with a fake plant: catch-up, publish lead, lockstep, timeouts (no ROS, no threads)."""
 
 from collections import namedtuple
 
+import pytest
+
 from swg_actuator.analysis.latency import stamp_parts_to_ns
+import swg_actuator.loop.sim_loop as sim_loop
 from swg_actuator.loop.sim_loop import SimLoop
 from swg_actuator.loop.step_clock import StepClock
 from swg_actuator.loop.supervision import CommandWatch, LoopMonitor
+from swg_actuator.nodes.node_parameters import check_sim_runtime, SIM_NODE_SCHEMA
+from swg_actuator.schema import ParameterError
 
 Msg = namedtuple('Msg', 'stamp_ns value')
 MS = 1_000_000
@@ -113,3 +118,65 @@ def test_a_stale_command_drops_to_the_safe_state_once():
     loop.catch_up(target=3)
     assert plant.timeouts == 1 and plant.steps[-1] == 0.0
     assert reports                      # diagnostics published at the resume and timeout
+
+
+class _FakeTime:
+    """A steady clock that moves only when slept on: each sleep ends ``late`` ns late."""
+
+    def __init__(self, late_ns=0):
+        self.now = 0
+        self.late = late_ns
+        self.events = []
+
+    def monotonic_ns(self):
+        return self.now
+
+    def sleep_until(self, deadline_ns):
+        self.events.append(('sleep', deadline_ns))
+        if deadline_ns > self.now:
+            self.now = deadline_ns + self.late
+        return 0
+
+
+def _timed_loop(monkeypatch, lead_ns, late_ns=0):
+    fake = _FakeTime(late_ns)
+    monkeypatch.setattr(sim_loop, 'time', fake)
+    monkeypatch.setattr(sim_loop, 'precise_sleep_until', fake.sleep_until)
+    loop, plant, _ = _loop(simulated=False)
+    loop.lead_ns = lead_ns
+    plant.step = lambda dt, load: fake.events.append(('step', fake.now))
+    plant.publish = lambda sec, nsec, full=True: fake.events.append(
+        ('publish', fake.now, stamp_parts_to_ns(sec, nsec), full))
+    fake.events.clear()
+    return loop, fake
+
+
+def test_with_a_lead_the_state_is_integrated_early_and_published_at_its_deadline(
+        monkeypatch):
+    loop, fake = _timed_loop(monkeypatch, lead_ns=300_000)
+    loop.realtime_once()
+    assert fake.events == [('sleep', 1 * MS - 300_000), ('step', 1 * MS - 300_000),
+                           ('sleep', 1 * MS), ('publish', 1 * MS, 1 * MS, True)]
+    loop, fake = _timed_loop(monkeypatch, lead_ns=0)        # no lead: published when done
+    loop.realtime_once()
+    assert fake.events == [('sleep', 1 * MS), ('step', 1 * MS),
+                           ('publish', 1 * MS, 1 * MS, True)]
+
+
+def test_with_a_lead_a_late_wake_up_publishes_the_owed_states_at_once(monkeypatch):
+    # woke 2.5 ms late for the 0.7 ms wake-up: states 1..3 are due by then (2 overruns)
+    loop, fake = _timed_loop(monkeypatch, lead_ns=300_000, late_ns=2_500_000)
+    loop.realtime_once()
+    published = [e for e in fake.events if e[0] == 'publish']
+    assert [(stamp, full) for _, _, stamp, full in published] == [
+        (1 * MS, False), (2 * MS, False), (3 * MS, True)]
+    assert all(now == 3_200_000 for _, now, _, _ in published)   # none held back
+    assert loop.k == 3 and loop.clock.overruns == 2
+
+
+def test_a_lead_of_a_whole_period_is_refused_naming_the_period():
+    values = dict(SIM_NODE_SCHEMA.defaults(), rate=2000.0)
+    check_sim_runtime(dict(values, publish_lead=4.9e-4))
+    with pytest.raises(ParameterError, match=r'^publish_lead = 0.0005 refused: must be '
+                                             r'shorter than the period 1/rate = 0.0005 s$'):
+        check_sim_runtime(dict(values, publish_lead=5.0e-4))

@@ -5,9 +5,11 @@ subscription and its state publishers), a :class:`~swg_actuator.loop.step_clock.
 and a :class:`~swg_actuator.loop.supervision.CommandWatch`; the node only wires
 parameters, topics and services to it.  Three ways to run it:
 
-* :meth:`SimLoop.realtime_once` (its own thread): sleep to the deadline of step k+1,
-  take the newest commands, integrate every period the clock says is owed (a late
-  wake-up is caught up with the held command; beyond ``max_catch_up`` a slip);
+* :meth:`SimLoop.realtime_once` (its own thread): sleep to ``lead`` before the
+  deadline of step k+1, take the newest commands, integrate every period the clock
+  says is owed (a late wake-up is caught up with the held command; beyond
+  ``max_catch_up`` a slip), then sleep to the deadline and publish state k+1, so that
+  the time a state goes out does not vary with the time its integration took;
 * :meth:`SimLoop.lockstep_once` (its own thread, simulated clock): step k+1 only once
   state k is answered (single gear: the command stamped t_k; robot: the first command
   after state k, waiting only after every ``command_every``-th state), at most
@@ -52,6 +54,14 @@ class SimLoop:
         Publishes /diagnostics now (on a level change, a timeout, a resume).
     log : callable(level, text), optional
         ``level`` is 'info' or 'warn'.
+
+    Attributes
+    ----------
+    lead_ns : int
+        Real time: how long before a deadline the loop wakes to take commands and
+        integrate (ns; 0: at the deadline, and the state goes out when integrated).
+        Commands that arrive within the last ``lead_ns`` of a period apply from the
+        next period on.
     """
 
     def __init__(self, plant, clock: StepClock, watch: CommandWatch, monitor, dt: float,
@@ -73,6 +83,7 @@ class SimLoop:
         self.published = 0           # state messages sent (diagnostics, exit log)
         self.latency_ns = 0          # state stamp → command receipt, last command
         self.last_level = None       # command level last reported
+        self.lead_ns = 0
 
     @property
     def k(self) -> int:
@@ -87,9 +98,10 @@ class SimLoop:
 
     # -- the three ways to run --------------------------------------------------------
     def realtime_once(self) -> None:
-        """Sleep to the next deadline, then catch up (real time or scaled sim time)."""
-        self.monitor.late(precise_sleep_until(self.clock.deadline_ns(self.k + 1)))
-        self.catch_up(self.clock.target_step(time.monotonic_ns()))
+        """Wake ``lead_ns`` before the next deadline, catch up, publish at the deadline."""
+        lead = self.lead_ns
+        self.monitor.late(precise_sleep_until(self.clock.deadline_ns(self.k + 1) - lead))
+        self.catch_up(self.clock.target_step(time.monotonic_ns() + lead), hold=lead > 0)
 
     def tick_once(self, clock_ns: int) -> None:
         """Catch up to an external clock reading ``clock_ns`` (use_sim_time)."""
@@ -98,13 +110,16 @@ class SimLoop:
             return
         self.catch_up(self.clock.target_from_stamp(clock_ns))
 
-    def catch_up(self, target: int) -> None:
-        """Take the commands, then integrate every period up to step ``target``."""
+    def catch_up(self, target: int, hold: bool = False) -> None:
+        """Take the commands, then integrate every period up to step ``target``.
+
+        ``hold``: publish the newest state at its deadline, not when it is integrated.
+        """
         self.take_commands()
         self.supervise()
         steps = self.clock.owed(target, time.monotonic_ns())   # beyond the bound: a slip
         if steps:
-            self.step_and_publish(steps)
+            self.step_and_publish(steps, hold)
 
     def lockstep_once(self) -> None:
         """Wait (bounded) for the answer to state k, then take step k+1."""
@@ -129,8 +144,12 @@ class SimLoop:
         self.check_level()
 
     # -- stepping and publishing ----------------------------------------------------------
-    def step_and_publish(self, steps: int) -> None:
-        """Take ``steps`` periods; publish every state on the state topic, the rest once."""
+    def step_and_publish(self, steps: int, hold: bool = False) -> None:
+        """Take ``steps`` periods; publish every state on the state topic, the rest once.
+
+        ``hold``: the newest state goes out at its deadline (a catch-up burst's earlier
+        states, already due, at once).
+        """
         with self.lock:
             for i in range(steps):
                 self.plant.step(self.dt, self.load)
@@ -141,6 +160,10 @@ class SimLoop:
                     self.plant.publish(*ns_to_stamp_parts(self.clock.state_ns(self.k)),
                                        full=False)
                     self.published += 1
+            if hold:
+                # Under the lock: a reset or a parameter set must not land between the
+                # state integrated and the state published (at most lead_ns).
+                precise_sleep_until(self.clock.deadline_ns(self.k))
             self.watch.new_state(time.monotonic_ns())
             self.publish_state()
 

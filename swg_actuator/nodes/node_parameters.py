@@ -101,6 +101,13 @@ SIM_NODE_SCHEMA = Schema('sim_node runtime', (
     ParamSpec('max_catch_up', 0.1, 's',
               'Largest backlog integrated after a stall; beyond it the loop re-synchronises '
               'to the clock and counts a slip instead of racing', minimum=0.001, maximum=10.0),
+    ParamSpec('publish_lead', 3.0e-4, 's',
+              'Real time: wake this long before each deadline to take the commands and '
+              'integrate, then publish the state at the deadline itself, so that its '
+              'publish time does not vary with the integration time; commands arriving '
+              'within the last publish_lead of a period apply from the next period on '
+              '(0: wake at the deadline, integrate, then publish); below 1/rate',
+              minimum=0.0, maximum=5.0e-3),
     ParamSpec('diagnostics_rate', 2.0, 'Hz',
               'Rate of /diagnostics (plus one message at every level change)',
               minimum=0.1, maximum=100.0),
@@ -124,6 +131,9 @@ def check_sim_runtime(values: Mapping[str, Any]) -> None:
     if values['lockstep'] and values['clock_mode'] != 'sim':
         raise ParameterError('lockstep = True refused: needs clock_mode sim '
                              '(sim_node must own the clock to wait for commands)')
+    if values['publish_lead'] * values['rate'] >= 1.0:
+        raise ParameterError(f'publish_lead = {values["publish_lead"]!r} refused: must be '
+                             f'shorter than the period 1/rate = {1.0 / values["rate"]:g} s')
     if values['time_scale'] == 0.0 and not values['lockstep']:
         raise ParameterError('time_scale = 0.0 refused: "as fast as possible" needs '
                              'lockstep (else nothing paces the loop)')
@@ -152,6 +162,13 @@ CONTROLLER_NODE_SCHEMA = Schema('controller_node runtime', (
     ParamSpec('state_timeout', 0.1, 's',
               'Age (steady clock) of joint_states after which the timer trigger stops '
               'commanding and diagnostics WARN', minimum=0.001, maximum=60.0),
+    ParamSpec('publish_lead', 3.0e-4, 's',
+              'Real time: wake this long before each deadline to take the commands and '
+              'integrate, then publish the state at the deadline itself, so that its '
+              'publish time does not vary with the integration time; commands arriving '
+              'within the last publish_lead of a period apply from the next period on '
+              '(0: wake at the deadline, integrate, then publish); below 1/rate',
+              minimum=0.0, maximum=5.0e-3),
     ParamSpec('diagnostics_rate', 2.0, 'Hz', 'Rate of /diagnostics',
               minimum=0.1, maximum=100.0),
     ParamSpec('setpoint_min', -_SETPOINT_REACH, 'rad',

@@ -185,6 +185,7 @@ class SimNode(Node):
 
     def _apply_runtime(self, v):
         self.loop.time_scale = v['time_scale']
+        self.loop.lead_ns = round(v['publish_lead'] * 1e9)
         self.watch.timeout = v['command_timeout']
         self.max_load = v['max_load_torque']
         self.clock.configure(v['time_scale'], v['max_catch_up'])
