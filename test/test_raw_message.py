@@ -18,8 +18,8 @@ from sensor_msgs.msg import JointState
 
 from swg_actuator.analysis.latency import stamp_to_ns
 from swg_actuator.nodes.controller_node import command_message
-from swg_actuator.nodes.raw_message import (cdr_layout, joint_state_message,
-                                            parse_joint_state, RawMessage)
+from swg_actuator.nodes.raw_message import (cdr_layout, joint_state_message, JointStateLayout,
+                                            parse_joint_state, RawMessage, strict_joint_state)
 from swg_actuator.nodes.setpoint_node import setpoint_message
 
 
@@ -408,3 +408,26 @@ def test_bound_packer_refuses_a_wrong_array():
         raw.bind(np.zeros(5))
     with pytest.raises(ValueError, match='6 float64 values expected'):
         raw.bind(np.zeros(6, dtype=np.float32))
+
+
+def test_a_remembered_layout_reads_commands_as_parse_joint_state_does():
+    # the loops' inputs go through JointStateLayout(): the same answers as
+    # parse_joint_state, trailing bytes ignored as Fast-CDR does, the names kept as
+    # one tuple; a change of layout is learnt again, garbage still refused
+    layout = JointStateLayout()
+    first = None
+    for k in range(4):
+        msg = JointState(name=['joint_1', 'joint_2'], position=[0.1 * k, -0.2],
+                         velocity=[1.0, 2.0 * k])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 1000 * k
+        raw = serialize_message(msg) + b'\0' * 8
+        got = layout(raw)
+        assert got == parse_joint_state(raw)
+        first = first or got.name
+        assert got.name is first                      # read at the remembered offsets
+    other = serialize_message(JointState(name=['joint_3'], effort=[4.0]))
+    assert layout(other) == parse_joint_state(other)
+    with pytest.raises(ValueError):
+        layout(other[:-9])                            # the effort value cut off
+    with pytest.raises(ValueError, match='ends at'):
+        JointStateLayout(strict_joint_state)(raw)     # a bag must not hold trailing bytes

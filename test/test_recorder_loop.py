@@ -198,9 +198,9 @@ def test_joint_state_with_trailing_bytes_is_refused():
 
 def test_joint_state_layout_reads_what_parse_joint_state_reads_and_relearns():
     from sensor_msgs.msg import JointState
-    from swg_actuator.nodes.raw_message import parse_joint_state
-    from swg_actuator.nodes.recorder_loop import JointStateLayout
-    check = JointStateLayout()
+    from swg_actuator.nodes.raw_message import (JointStateLayout, parse_joint_state,
+                                                strict_joint_state)
+    check = JointStateLayout(strict_joint_state)
     rng = np.random.default_rng(3)
     for names, eff in ((['motor', 'output'], 2), (['motor', 'output'], 0), (['a'], 1)):
         for _ in range(5):                   # the same layout: remembered offsets

@@ -19,7 +19,7 @@ import rclpy
 from rclpy.context import Context
 from ros_harness import child_env, DOMAIN_ID, NodeProcess, Probe
 
-from swg_actuator.nodes.loop_thread import LoopThread, loop_failures
+from swg_actuator.nodes.loop_thread import GIL_SWITCH_S, LoopThread, loop_failures
 
 
 def test_loop_thread_that_raises_shuts_its_context_down():
@@ -34,8 +34,10 @@ def test_loop_thread_that_raises_shuts_its_context_down():
             raise RuntimeError('boom in pass 3')
         time.sleep(0.001)
     loop = LoopThread(node, once, 'unit_loop')
+    switch = sys.getswitchinterval()
     try:
         loop.start()
+        assert sys.getswitchinterval() == pytest.approx(GIL_SWITCH_S) and switch > 1e-3
         deadline = time.monotonic() + 10.0
         while loop.is_alive() and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -46,6 +48,7 @@ def test_loop_thread_that_raises_shuts_its_context_down():
         assert 'test_reliability_nodes.py' in loop.failure and '\n' not in loop.failure
         assert loop_failures(context) == [loop.failure]
     finally:
+        sys.setswitchinterval(switch)
         loop.stop()
         node.destroy_node()
         rclpy.try_shutdown(context=context)

@@ -45,7 +45,7 @@ from swg_actuator.nodes.node_parameters import (check_controller_runtime,
                                                 CONTROLLER_SETPOINT_SCHEMA)
 from swg_actuator.nodes.loop_thread import LoopThread
 from swg_actuator.nodes.polling import PolledSubscription
-from swg_actuator.nodes.raw_message import joint_state_message, parse_joint_state, RawMessage
+from swg_actuator.nodes.raw_message import joint_state_message, JointStateLayout, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
 from swg_actuator.stamps import ns_to_stamp_parts
@@ -95,9 +95,9 @@ class ControllerNode(Node):
         self.cmd_pub = self.create_publisher(JointState, 'joint_commands', _QOS)
         self.diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
         self.states = PolledSubscription(self, JointState, 'joint_states', _QOS,  # polled
-                                         decode=parse_joint_state)
+                                         decode=JointStateLayout())
         self.setpoints = PolledSubscription(self, JointState, 'setpoint', _QOS,
-                                            decode=parse_joint_state)
+                                            decode=JointStateLayout())
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.lock = threading.Lock()    # law state vs. live gain changes
         self._loop = None

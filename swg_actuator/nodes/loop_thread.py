@@ -3,6 +3,9 @@
 A node's 1 kHz loop runs in a :class:`LoopThread` of its own, with a 1 µs timer slack
 and, where permitted, SCHED_FIFO (as ros2_control's controller_manager does); it
 takes its messages through :class:`~swg_actuator.nodes.polling.PolledSubscription`.
+The process's GIL switch interval is cut to :data:`GIL_SWITCH_S`: a loop thread that
+wakes while the executor thread runs Python (a diagnostics callback, a parameter
+set) waits for the GIL up to that interval, 5 ms by CPython's default.
 
 Supervision.  A loop that dies (a bug: the wire's data never raises here) must not
 leave a node that looks healthy: :class:`LoopThread` logs one line, records the
@@ -11,12 +14,19 @@ returns and :func:`~swg_actuator.nodes.runtime.run_node` exits with code 1.
 """
 
 import os
+import sys
 import threading
 
 import rclpy
 
 __all__ = ['LoopThread', 'reduce_timer_slack', 'set_realtime_priority', 'loop_failures',
-           'describe_error']
+           'describe_error', 'GIL_SWITCH_S']
+
+#: GIL switch interval (s) of a process with a loop thread.  sim_node's p99 publish
+#: jitter under the ros2_control emulation (bench/bench_robot_loop.py, 2026-12-15,
+#: 2 cores, three runs each): 0.20–0.62 ms at 5 ms, 0.18–0.24 ms at 0.1 ms, and p99.9
+#: 0.60–1.45 ms against 0.36–0.93 ms.
+GIL_SWITCH_S = 1e-4
 
 
 def reduce_timer_slack():
@@ -75,7 +85,8 @@ class LoopThread:
     """A node's real-time loop: ``once()`` is called until :meth:`stop` or shutdown.
 
     The thread takes 1 µs timer slack and, for ``priority`` > 0, SCHED_FIFO (a
-    refusal is logged as a warning).  An exception from ``once()`` while the node
+    refusal is logged as a warning); starting it sets the process's GIL switch
+    interval to at most :data:`GIL_SWITCH_S`.  An exception from ``once()`` while the node
     runs ends the loop loudly: one error line is logged, the reason is kept in
     :attr:`failure` and :func:`loop_failures`, and ``on_failure(node)`` is called,
     by default shutting the node's context down so the executor returns and
@@ -110,7 +121,8 @@ class LoopThread:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
 
     def start(self):
-        """Start the thread."""
+        """Cut the process's GIL switch interval to GIL_SWITCH_S, start the thread."""
+        sys.setswitchinterval(min(sys.getswitchinterval(), GIL_SWITCH_S))
         self._thread.start()
 
     def stop(self, timeout=2.0):

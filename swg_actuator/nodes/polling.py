@@ -24,7 +24,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 
 from swg_actuator.nodes.loop_thread import describe_error
 
-__all__ = ['PolledSubscription', 'NeverScheduled']
+__all__ = ['PolledSubscription', 'NeverScheduled', 'SubscriberCheck']
 
 
 class _NeverScheduled(CallbackGroup):
@@ -124,3 +124,45 @@ class PolledSubscription:
             ws.add_subscription(self.sub.handle)
             ws.wait(int(timeout * 1e9))
             return bool(ws.get_ready_entities('subscription'))
+
+
+class SubscriberCheck:
+    """Whether a publisher has subscribers, asked of the middleware every ``every`` calls.
+
+    A loop publishing a volatile topic that nobody reads still pays for each message
+    (Fast DDS stores it in the writer's history: about 1 % of a core at 1 kHz on this
+    machine); asking rmw every period would cost about as much again.  So the count is
+    refreshed every ``every`` calls: a new subscriber gets its first message at most
+    ``every`` periods after it matched.  Not for transient-local topics, whose history
+    a late subscriber is owed.
+
+    Examples
+    --------
+    >>> class Pub:
+    ...     count = 0
+    ...     def get_subscription_count(self):
+    ...         return self.count
+    >>> pub = Pub()
+    >>> listened = SubscriberCheck(pub, every=3)
+    >>> listened(), listened()
+    (False, False)
+    >>> pub.count = 1
+    >>> listened(), listened()       # noticed at the next refresh
+    (False, True)
+    """
+
+    __slots__ = ('_pub', '_every', '_left', '_listened')
+
+    def __init__(self, publisher, every: int):
+        self._pub = publisher
+        self._every = max(1, int(every))
+        self._left = 0
+        self._listened = False
+
+    def __call__(self) -> bool:
+        """Return True if the publisher had subscribers at the last refresh."""
+        self._left -= 1
+        if self._left <= 0:
+            self._left = self._every
+            self._listened = self._pub.get_subscription_count() > 0
+        return self._listened

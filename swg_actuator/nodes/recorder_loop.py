@@ -20,7 +20,6 @@ from contextlib import ExitStack
 import importlib
 import os
 from pathlib import Path
-import struct
 import threading
 import time
 
@@ -31,11 +30,10 @@ from rclpy.serialization import deserialize_message
 
 from swg_actuator.bag.qos import adapt_request_to_offers, MAX_QUEUE, QosProfile as Offer
 from swg_actuator.nodes.polling import NeverScheduled
-from swg_actuator.nodes.raw_message import JointStateView, parse_joint_state
+from swg_actuator.nodes.raw_message import JointStateLayout, strict_joint_state
 
 __all__ = ['RecorderLoop', 'offers', 'decoder_for', 'message_class', 'reader_queue_profile',
-           'fixed_layout_check', 'strict_joint_state', 'JointStateLayout',
-           'FIXED_LAYOUT_DOUBLES']
+           'fixed_layout_check', 'FIXED_LAYOUT_DOUBLES']
 
 # Messages taken from one subscription per wake-up, so that one busy topic (a
 # 5000-deep history replay) cannot hold the others back for long.
@@ -167,91 +165,6 @@ def fixed_layout_check(type_name, doubles):
     return check
 
 
-def strict_joint_state(data):
-    """:func:`parse_joint_state`, refusing what a strict reader refuses.
-
-    ``parse_joint_state`` ignores trailing bytes as Fast-CDR does and does not read
-    frame_id; a bag must hold neither trailing bytes nor a frame_id that is not UTF-8
-    (``rosbags`` refuses both), so the recorder wants the exact length and the text.
-    """
-    m = parse_joint_state(data)
-    order = 'little' if data[1] else 'big'
-    n = int.from_bytes(data[12:16], order)
-    if n > 1:
-        try:
-            bytes(data[16:15 + n]).decode()
-        except UnicodeDecodeError:
-            raise ValueError('malformed JointState: frame_id is not UTF-8') from None
-    pos = 16 + n
-    pos += -pos % 4 + 4
-    for name in m.name:
-        pos += -pos % 4 + 5 + len(name.encode())
-    for arr in (m.position, m.velocity, m.effort):
-        pos += -pos % 4 + 4
-        if arr:
-            pos += -(pos - 4) % 8 + 8 * len(arr)
-    if pos != len(data):
-        raise ValueError(f'malformed JointState: {len(data)} bytes, the message ends at '
-                         f'{pos}')
-    return m
-
-
-class JointStateLayout:
-    """:func:`strict_joint_state` that remembers the layout of the last message.
-
-    A topic's JointStates keep their frame_id, names and array lengths from message
-    to message; only the stamp and the doubles change.  A message of the same length
-    whose layout bytes (encapsulation, frame_id and names with their lengths, the three
-    array counts) equal the remembered ones is the same layout, so it is valid (every
-    float64 bit pattern is a value) and its fields are read at the remembered offsets
-    (≈ 2 µs instead of ≈ 5).  Anything else goes through :func:`strict_joint_state`.
-    """
-
-    __slots__ = ('_layout',)
-
-    def __init__(self):
-        self._layout = None
-
-    def __call__(self, data):
-        """Return the JointStateView of ``data``; ValueError if it is not a JointState."""
-        lay = self._layout
-        if lay is not None and len(data) == lay[0] and data[:2] == lay[1] \
-                and data[12:lay[2]] == lay[3] and data[lay[4]:lay[4] + 4] == lay[5] \
-                and data[lay[6]:lay[6] + 4] == lay[7]:
-            sec, nsec = lay[8].unpack_from(data, 4)
-            if nsec < _NS_PER_S:
-                return JointStateView(sec * _NS_PER_S + nsec, lay[9],
-                                      *[f.unpack_from(data, o) if f else ()
-                                        for f, o in lay[10]])
-        m = strict_joint_state(data)
-        self._layout = self._learn(data, m)
-        return m
-
-    @staticmethod
-    def _learn(data, m):
-        e = '<' if data[1] else '>'
-        pos = 16 + int.from_bytes(data[12:16], 'little' if data[1] else 'big')
-        pos += -pos % 4 + 4
-        for name in m.name:
-            pos += -pos % 4 + 5 + len(name.encode())
-        counts, arrays = [], []
-        for arr in (m.position, m.velocity, m.effort):
-            pos += -pos % 4
-            counts.append(pos)
-            pos += 4
-            if arr:
-                pos += -(pos - 4) % 8
-                arrays.append((struct.Struct(f'{e}{len(arr)}d'), pos))
-                pos += 8 * len(arr)
-            else:
-                arrays.append((None, 0))
-        prefix_end = counts[0] + 4
-        return (len(data), bytes(data[:2]), prefix_end, bytes(data[12:prefix_end]),
-                counts[1], bytes(data[counts[1]:counts[1] + 4]),
-                counts[2], bytes(data[counts[2]:counts[2] + 4]),
-                struct.Struct(f'{e}iI'), m.name, tuple(arrays))
-
-
 def decoder_for(type_name):
     """Return ``decode(bytes) -> message or None`` that raises on data that cannot be decoded.
 
@@ -262,7 +175,7 @@ def decoder_for(type_name):
     ``Exception``).
     """
     if type_name == 'sensor_msgs/msg/JointState':
-        return JointStateLayout()
+        return JointStateLayout(strict_joint_state)
     if type_name in FIXED_LAYOUT_DOUBLES:
         message_class(type_name)             # the type must exist here to be recorded
         return fixed_layout_check(type_name, FIXED_LAYOUT_DOUBLES[type_name])
