@@ -44,8 +44,8 @@ from swg_actuator.model.ratings import RatingBank, RatingMonitor, ratings_from_v
 from swg_actuator.robot.simulator import RobotSimulator
 from swg_actuator.model.joints import O_EFFORT, O_MOTOR_POSITION, O_MOTOR_TORQUE, O_POSITION
 from swg_actuator.model.simulator import GearSimulator
-from swg_actuator.nodes.polling import PolledSubscription
-from swg_actuator.nodes.raw_message import joint_state_message, parse_joint_state, RawMessage
+from swg_actuator.nodes.polling import PolledSubscription, SubscriberCheck
+from swg_actuator.nodes.raw_message import joint_state_message, JointStateLayout, RawMessage
 from swg_actuator.robot.commands import CommandRouter
 
 __all__ = ['GearPlant', 'RobotPlant', 'COMMAND_QOS', 'ROBOT_STATE_QOS', 'SIDES']
@@ -85,7 +85,7 @@ class GearPlant:
         self.defl_pub = node.create_publisher(Vector3Stamped, 'gear_deflection',
                                               GEAR_STATE_QOS)
         self.commands = PolledSubscription(node, JointState, 'joint_commands', COMMAND_QOS,
-                                           decode=parse_joint_state)
+                                           decode=JointStateLayout())
 
         # Serialized once, stamp and values patched per period (RawMessage).
         def stamped(msg, frame, *setters):
@@ -227,8 +227,11 @@ class RobotPlant:
         self.state_pub = node.create_publisher(JointState, states_topic, ROBOT_STATE_QOS)
         self.motor_pub = node.create_publisher(JointState, runtime['motor_states_topic'],
                                                ROBOT_STATE_QOS)
+        # Motor-side states are for whoever asks (a recorder, a plot): written only while
+        # somebody subscribes (volatile: no history is owed), rechecked every 0.1 s.
+        self._motors_listened = SubscriberCheck(self.motor_pub, every=0.1 * runtime['rate'])
         self.commands = PolledSubscription(node, JointState, commands_topic, COMMAND_QOS,
-                                           decode=parse_joint_state)
+                                           decode=JointStateLayout())
         self.js_raw = joint_state_message(spec.names)
         self.motor_raw = joint_state_message(spec.names)
         # The messages are filled straight from the simulator's output array, whose
@@ -297,10 +300,11 @@ class RobotPlant:
         return self.ratings.level
 
     def publish(self, sec, nsec, full=True) -> None:
-        """Publish the joints' and the motors' states."""
+        """Publish the joints' states, and the motors' while they have subscribers."""
         self.sim.outputs(reuse=True)
         self.state_pub.publish(self._pack_states(sec, nsec))
-        self.motor_pub.publish(self._pack_motors(sec, nsec))
+        if self._motors_listened():
+            self.motor_pub.publish(self._pack_motors(sec, nsec))
 
     def stats(self):
         """Return (substeps, located events, unlocated events) so far, all joints."""
