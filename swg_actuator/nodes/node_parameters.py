@@ -162,13 +162,6 @@ CONTROLLER_NODE_SCHEMA = Schema('controller_node runtime', (
     ParamSpec('state_timeout', 0.1, 's',
               'Age (steady clock) of joint_states after which the timer trigger stops '
               'commanding and diagnostics WARN', minimum=0.001, maximum=60.0),
-    ParamSpec('publish_lead', 3.0e-4, 's',
-              'Real time: wake this long before each deadline to take the commands and '
-              'integrate, then publish the state at the deadline itself, so that its '
-              'publish time does not vary with the integration time; commands arriving '
-              'within the last publish_lead of a period apply from the next period on '
-              '(0: wake at the deadline, integrate, then publish); below 1/rate',
-              minimum=0.0, maximum=5.0e-3),
     ParamSpec('diagnostics_rate', 2.0, 'Hz', 'Rate of /diagnostics',
               minimum=0.1, maximum=100.0),
     ParamSpec('setpoint_min', -_SETPOINT_REACH, 'rad',
