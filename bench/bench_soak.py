@@ -101,23 +101,38 @@ def _quiet_recover(bag):
             sys.stdout = old
 
 
+def _read_states(bag):
+    """Return (BagReader, header stamps of its joint_states) of a bag; None if no file."""
+    if next(bag.glob('*.mcap'), None) is None:
+        return None
+
+    def read():
+        r = BagReader(bag)
+        return r, [header_stamp_ns(m.data)
+                   for m in r.messages(['/joint_states'], decode=False)]
+    try:
+        return read()
+    except Exception:  # noqa: BLE001 - killed: no footer; salvage it
+        _quiet_recover(bag)
+        return read()
+
+
+def _bag_stamps(bag):
+    """Return the header stamps of a bag's joint_states (ns; empty if it has no file)."""
+    got = _read_states(bag)
+    return np.array(got[1] if got else [], dtype=np.int64)
+
+
 def _bag_loss(bag, published):
     """Return the bag's joint_states against what the sim published over its span.
 
     ``published`` is the sorted array of header stamps the probe received (the sim's
     states, its slips included: a span the sim skipped is not missing from the bag).
     """
-    if next(bag.glob('*.mcap'), None) is None:
+    got = _read_states(bag)
+    if got is None:
         return None
-    try:
-        r = BagReader(bag)
-        stamps = [header_stamp_ns(m.data) for m in r.messages(['/joint_states'],
-                                                              decode=False)]
-    except Exception:  # noqa: BLE001 - killed: no footer; salvage it
-        _quiet_recover(bag)
-        r = BagReader(bag)
-        stamps = [header_stamp_ns(m.data) for m in r.messages(['/joint_states'],
-                                                              decode=False)]
+    r, stamps = got
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     custom = meta.get('custom_data') or {}
     rec = custom.get('recorder./joint_states.missing_in_gaps')
@@ -144,7 +159,8 @@ def _bag_loss(bag, published):
             'recorder_lost_total': custom.get('recorder.lost_total')}
 
 
-def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0):
+def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=None,
+                  published_ns=None, period_ns=1_000_000):
     """Return the sim's write periods around kills against windows without kills (ms).
 
     Parameters
@@ -155,6 +171,17 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0):
         System time of each SIGKILL (ns).
     kill_every_s, window_s : float
         Kill period and window length (s).
+    stamps_ns : array of int, optional
+        The same states' header stamps.  Where the probe missed states that the sim
+        published (stamps in ``published_ns``, e.g. a recorder's bag), the gap in its
+        source timestamps is the probe's loss, not a stall of the sim: it is counted
+        in ``probe_gaps``/``probe_missed`` instead of as a period.  (A stall within
+        ``max_catch_up`` shows as a long period before the states the sim catches up;
+        a longer one as a stamp jump that nobody recorded states inside.)
+    published_ns : sorted array of int, optional
+        Header stamps of the states known to be published (default: ``stamps_ns``).
+    period_ns : int
+        The sim's period (ns).
 
     Returns
     -------
@@ -162,13 +189,30 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0):
         ``worst_after_kill_ms`` and ``worst_baseline_ms`` (the worst period in the
         ``window_s`` after each kill, and in the ``window_s`` starting half a kill period
         after it), per kill and overall; ``attributable_ms`` = max(0, worst after a kill
-        − worst baseline); ``worst_ms``; ``periods_over_5ms``; ``p99_ms``.
+        − worst baseline); ``worst_ms``; ``periods_over_5ms``; ``p99_ms``;
+        ``probe_gaps`` and ``probe_missed`` (stamps given).
     """
-    s = np.sort(np.asarray(source_ns, dtype=np.int64))
-    if len(s) < 2:
+    src = np.asarray(source_ns, dtype=np.int64)
+    if len(src) < 2:
         return {}
+    order = np.argsort(src, kind='stable')
+    s = src[order]
     period = np.diff(s) * 1e-6                   # ms; period[i] ends at s[i + 1]
     end = s[1:]
+    extra = {}
+    if stamps_ns is not None:
+        st = np.asarray(stamps_ns, dtype=np.int64)[order]
+        pub = np.asarray(published_ns if published_ns is not None else np.unique(st),
+                         dtype=np.int64)
+        first, last = st[:-1], st[1:]
+        # states published strictly between two the probe received consecutively
+        inside = (np.searchsorted(pub, last, 'left')
+                  - np.searchsorted(pub, first, 'right'))
+        lost = inside > 0
+        extra = {'probe_gaps': int(np.sum(lost)), 'probe_missed': int(np.sum(inside[lost]))}
+        period, end = period[~lost], end[~lost]
+        if not len(period):
+            return extra
 
     def worst(t0_ns):
         a, b = np.searchsorted(end, [t0_ns, t0_ns + int(window_s * 1e9)])
@@ -184,7 +228,7 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0):
             'worst_after_kill_ms': wa, 'worst_baseline_ms': wb,
             'attributable_ms': max(0.0, wa - wb) if wa == wa and wb == wb else float('nan'),
             'after_kill_ms': [round(x, 3) for x in after],
-            'baseline_ms': [round(x, 3) for x in base]}
+            'baseline_ms': [round(x, 3) for x in base], **extra}
 
 
 class _Probe:
@@ -293,7 +337,9 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
         log.close()
     text = (out / 'nodes.log').read_text(errors='replace')
     published = np.unique(np.array(probe.stamps, dtype=np.int64))
-    stalls = stall_figures(probe.source_ns, kills_ns, kill_every, window)
+    seen = [published] + [_bag_stamps(b) for b in [long_bag] + bags]
+    stalls = stall_figures(probe.source_ns, kills_ns, kill_every, window, probe.stamps,
+                           np.unique(np.concatenate(seen)))
     slopes = {n: _slope_mib_per_h(s, warmup) for n, s in rss.items()
               if n != 'analyzer_killed'}
     long_curve = {int(t // 60): round(m, 1) for t, m in rss['analyzer_long']}
@@ -331,7 +377,9 @@ def summary(res):
         lines.append(f"sim write periods: worst {s['worst_ms']:.2f} ms, p99 {s['p99_ms']:.3f}"
                      f" ms; after a kill {s['worst_after_kill_ms']:.2f} ms vs baseline "
                      f"{s['worst_baseline_ms']:.2f} ms: attributable "
-                     f"{s['attributable_ms']:.2f} ms")
+                     f"{s['attributable_ms']:.2f} ms; the probe missed "
+                     f"{s.get('probe_missed', 0)} states in {s.get('probe_gaps', 0)} gaps "
+                     "(others recorded them: no stall)")
     lines.append('memory slope MiB/h: ' + ', '.join(
         f'{n} {v:+.1f}' for n, v in res['memory_slope_mib_per_h'].items()))
     lines.append('CPU %: ' + ', '.join(f'{n} {v}' for n, v in res['cpu_percent'].items()))

@@ -9,7 +9,8 @@ again once it delivers, and nothing for a topic without publishers.
 
 from swg_actuator.bag.recording import TopicRecorder
 from swg_actuator.nodes import diagnostics as diag
-from swg_actuator.nodes.analyzer_support import recorder_status, SILENT_WARN_S, SilenceWatch
+from swg_actuator.nodes.analyzer_support import (recorder_status, resubscribe_silent,
+                                                 SILENT_WARN_S, SilenceWatch)
 
 
 class _Clock:
@@ -45,3 +46,50 @@ def test_published_but_silent_topic_warns_after_the_limit_and_clears_on_data():
     silence.update('/setpoint', 1)
     clock.ns += int(SILENT_WARN_S * 0.5 * 1e9)
     assert '/setpoint' not in _status(recorder, silence, {'/setpoint': 1})[1]
+
+
+class _Loop:
+    def __init__(self):
+        self.made = []
+
+    def resubscribe(self, name):
+        self.made.append(name)
+        return name != '/unknown'
+
+
+class _Logger:
+    def __init__(self):
+        self.lines = []
+
+    def warn(self, text):
+        self.lines.append(text)
+
+
+def test_a_silent_topic_is_subscribed_again_every_limit_while_it_lasts():
+    clock = _Clock()
+    silence = SilenceWatch(clock)
+    loop, log = _Loop(), _Logger()
+    silence.update('/joint_states', 1)
+    silence.update('/setpoint', 1)
+    silence.update('/unknown', 1)
+    clock.ns = int((SILENT_WARN_S - 0.5) * 1e9)
+    assert resubscribe_silent(silence, {}, loop, log) == []
+    clock.ns = int((SILENT_WARN_S + 0.5) * 1e9)
+    assert resubscribe_silent(silence, {'/setpoint': {}}, loop, log) == ['/joint_states']
+    assert loop.made == ['/joint_states', '/unknown']          # /setpoint delivers
+    assert log.lines == ['/joint_states: nothing received although published; '
+                         'subscribed again']
+    clock.ns += int(SILENT_WARN_S * 0.5 * 1e9)
+    assert resubscribe_silent(silence, {}, loop, log) == ['/setpoint']   # its first time
+    clock.ns += int(SILENT_WARN_S * 0.6 * 1e9)                # a limit after the first
+    assert resubscribe_silent(silence, {}, loop, log) == ['/joint_states']
+    assert silence.resubscriptions == {'/joint_states': 2, '/unknown': 2, '/setpoint': 1}
+    recorder = TopicRecorder(None)
+    recorder.add('/joint_states', 'sensor_msgs/msg/JointState')
+    level, message, values = _status(recorder, silence, {'/joint_states': 1})
+    assert level == diag.WARN and '/joint_states (1 publishers, 11 s, subscribed again 2×)' \
+        in message
+    assert values['resubscribed /joint_states'] == '2'
+    silence.update('/joint_states', 0)                        # publishers gone: forgotten
+    silence.update('/joint_states', 1)
+    assert '/joint_states' not in resubscribe_silent(silence, {}, loop, log)

@@ -126,6 +126,49 @@ def test_recorder_thread_collects_messages_instead_of_waking_for_each(tmp_path):
         rclpy.try_shutdown(context=ctx)
 
 
+def test_a_topic_subscribed_again_keeps_its_qos_and_delivers(tmp_path):
+    # the recovery for a reader the middleware never delivered to: a new reader
+    import threading
+    import time
+
+    import rclpy
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Header
+
+    from swg_actuator.nodes.recorder_loop import RecorderLoop
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('resubscribe_check', context=ctx)
+    got, subscribed = threading.Event(), []
+    loop = RecorderLoop(node, lambda name, data, info: got.set(), lambda *a: None,
+                        lambda *a: None, subscribed.append)
+    pub = node.create_publisher(Header, '/again', QoSProfile(
+        depth=10, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    try:
+        assert not loop.resubscribe('/again')               # nothing to replace yet
+        end = time.monotonic() + 30
+        while not node.get_publishers_info_by_topic('/again') and time.monotonic() < end:
+            time.sleep(0.01)
+        assert loop.adapt('/again', 'std_msgs/msg/Header')
+        first, qos = loop._subs['/again'].sub, loop.subscribed('/again')
+        assert qos.durability == 'transient_local'
+        assert loop.resubscribe('/again')
+        assert loop._subs['/again'].sub is not first and loop.subscribed('/again') == qos
+        assert first not in node.subscriptions                # the old reader is gone
+        assert subscribed == ['/again', '/again']
+        loop.start()
+        while pub.get_subscription_count() < 1 and time.monotonic() < end:
+            time.sleep(0.01)
+        pub.publish(Header())
+        assert got.wait(30)
+    finally:
+        loop.stop()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
 def _canonical(msg):
     from rclpy.serialization import serialize_message
     from swg_actuator.nodes.raw_message import cdr_layout

@@ -28,7 +28,8 @@ from swg_actuator.bag.recording import LOOP_TOPIC_TYPES, TopicRecorder
 from swg_actuator.bag.writer import BagWriteError, BagWriter, default_bag_path
 from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.analyzer_support import (analysis_status, JointFeed, ParameterPoll,
-                                                 recorder_status, SilenceWatch)
+                                                 recorder_status, resubscribe_silent,
+                                                 SilenceWatch)
 from swg_actuator.nodes.node_parameters import ANALYZER_NODE_SCHEMA
 from swg_actuator.nodes.recorder_loop import (decoder_for, offers, reader_queue_profile,
                                               RecorderLoop)
@@ -49,8 +50,7 @@ class AnalyzerNode(Node):
 
     def __init__(self):
         super().__init__('analyzer_node')
-        self.params = SchemaParameters(self, (ANALYZER_NODE_SCHEMA,), check=self._check,
-                                       apply=self._apply)
+        self.params = SchemaParameters(self, self.SCHEMAS, check=self._check, apply=self._apply)
         v = self.params.values
         self._sim_time = self.get_parameter('use_sim_time').value
         if self._sim_time:
@@ -73,7 +73,8 @@ class AnalyzerNode(Node):
         self.worker = AnalysisWorker(OnlineAnalyzer(
             window_periods=v['window_periods'], excitation_frequency=v['excitation_frequency'],
             ratio=v['ratio'] or None), self._on_outcome)   # 0: not known until sim_node says
-        self.loop = RecorderLoop(self, self._on_message, self.recorder.lost, self._on_error)
+        self.loop = RecorderLoop(self, self._on_message, self.recorder.lost, self._on_error,
+                                 self.recorder.subscribed)
         self._lag_pub = self.create_publisher(Float64, 'analysis/phase_lag', 10)
         self._diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
         known = {self.resolve_topic_name(k): t for k, t in LOOP_TOPIC_TYPES.items()}
@@ -135,8 +136,7 @@ class AnalyzerNode(Node):
             return                                   # typed from the graph when it appears
         try:
             self._decoders[name] = decoder_for(type_name)
-            if self.loop.adapt(name, type_name):
-                self.recorder.subscribed(name)
+            self.loop.adapt(name, type_name)
         except (ImportError, AttributeError, ValueError) as exc:
             self.get_logger().warn(f'cannot record {name} ({type_name}): {exc}')
             self._types[name] = None
@@ -150,11 +150,12 @@ class AnalyzerNode(Node):
                 continue
             if type_name is None:
                 self._add_topic(name, types[0])
-            elif self.loop.adapt(name, type_name):     # publishers' QoS changed
-                self.recorder.subscribed(name)
+            else:
+                self.loop.adapt(name, type_name)        # if the publishers' QoS changed
             self._publisher_counts[name] = self.count_publishers(name)
             if name in self._feeds:          # periodic: silence is a fault, not a pause
                 self._silence.update(name, self._publisher_counts[name])
+        resubscribe_silent(self._silence, self.recorder.summary(), self.loop, self.get_logger())
         for poll in self._polls:
             poll.poll()
         try:

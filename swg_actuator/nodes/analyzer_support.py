@@ -17,7 +17,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from swg_actuator.nodes import diagnostics as diag
 
 __all__ = ['ParameterPoll', 'JointFeed', 'analysis_status', 'recorder_status', 'SilenceWatch',
-           'SILENT_WARN_S']
+           'SILENT_WARN_S', 'resubscribe_silent']
 
 
 class ParameterPoll:
@@ -139,29 +139,63 @@ SILENT_WARN_S = 5.0
 class SilenceWatch:
     """Since when each topic has had publishers (ns), until it delivers something.
 
-    A recorder that sees a publisher but receives nothing (seen with Fast DDS's
-    shared-memory transport after a reader was SIGKILLed and restarted) has no stamps
-    to count a loss from; the time without data is what can be reported.  Meant for
-    periodic topics (joint_states, setpoint), not for event topics such as
+    A recorder that sees a publisher but receives nothing (seen with Fast DDS, over
+    shared memory and over UDP, in 2–3 of 20 recorders restarted beside a running
+    loop) has no stamps to count a loss from; the time without data is what can be
+    reported, and a new subscription is what can be tried (:meth:`due`: one every
+    :data:`SILENT_WARN_S` while it lasts, counted in :attr:`resubscriptions`).  Meant
+    for periodic topics (joint_states, setpoint), not for event topics such as
     /parameter_events, whose publishers may stay quiet for good.
     """
 
     def __init__(self, clock_ns=time.monotonic_ns):
         self._clock_ns = clock_ns
         self._since = {}
+        self._tried = {}
+        #: New subscriptions made per topic because it stayed silent.
+        self.resubscriptions = {}
 
     def update(self, topic: str, publishers: int) -> None:
         """Note the publisher count of ``topic`` now."""
         if publishers <= 0:
             self._since.pop(topic, None)
+            self._tried.pop(topic, None)
         else:
             self._since.setdefault(topic, self._clock_ns())
+
+    def due(self, received) -> list:
+        """Return the silent topics due for a new subscription now, and count them.
+
+        A topic is due once it has had publishers for :data:`SILENT_WARN_S` with
+        nothing in ``received`` (topic names that delivered anything), and again every
+        :data:`SILENT_WARN_S` after its last new subscription.
+        """
+        now = self._clock_ns()
+        out = []
+        for t, t0 in self._since.items():
+            if t not in received and (now - self._tried.get(t, t0)) * 1e-9 > SILENT_WARN_S:
+                self._tried[t] = now
+                self.resubscriptions[t] = self.resubscriptions.get(t, 0) + 1
+                out.append(t)
+        return out
 
     def silent(self, summary):
         """Return {topic: seconds with publishers and nothing received} beyond the limit."""
         now = self._clock_ns()
         return {t: (now - t0) * 1e-9 for t, t0 in self._since.items()
                 if t not in summary and (now - t0) * 1e-9 > SILENT_WARN_S}
+
+
+def resubscribe_silent(silence, received, loop, logger):
+    """Subscribe again to the topics ``silence`` finds due (a reader never delivered to).
+
+    ``received``: the topics that delivered anything; ``loop`` (a RecorderLoop) makes
+    the new subscriptions; ``logger`` warns once for each.  Returns their topics.
+    """
+    done = [t for t in silence.due(received) if loop.resubscribe(t)]
+    for t in done:
+        logger.warn(f'{t}: nothing received although published; subscribed again')
+    return done
 
 
 def recorder_status(recorder, record, bag_path, now_ns, publishers, silence=None):
@@ -189,8 +223,10 @@ def recorder_status(recorder, record, bag_path, now_ns, publishers, silence=None
                    f'recorded {recorded}')
     elif record and silent:
         level = diag.WARN
+        tries = silence.resubscriptions
         message = 'nothing received although published: ' + ', '.join(
-            f'{t} ({publishers.get(t, 0)} publishers, {s:.0f} s)'
+            f'{t} ({publishers.get(t, 0)} publishers, {s:.0f} s'
+            + (f', subscribed again {tries[t]}×)' if tries.get(t) else ')')
             for t, s in sorted(silent.items()))
     else:
         level, message = diag.OK, f'recording {recorded} messages'
@@ -206,4 +242,7 @@ def recorder_status(recorder, record, bag_path, now_ns, publishers, silence=None
             values[f'last_malformed {name}'] = last
     values.update({f'publishers {t}': n for t, n in sorted(publishers.items())})
     values.update({f'silent_s {t}': s for t, s in sorted(silent.items())})
+    if silence is not None:
+        values.update({f'resubscribed {t}': n
+                       for t, n in sorted(silence.resubscriptions.items())})
     return diag.status('analyzer_node: recorder', level, message, values)

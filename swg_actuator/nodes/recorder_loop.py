@@ -223,11 +223,15 @@ class RecorderLoop:
         Middleware ``message_lost`` events (best-effort subscriptions).
     on_error : callable(name, exc)
         An exception escaped ``on_message`` (the thread goes on).
+    on_subscribed : callable(name), optional
+        A new subscription of ``name`` was made (the publishers' history may be
+        delivered again).
     """
 
-    def __init__(self, node, on_message, on_lost, on_error):
+    def __init__(self, node, on_message, on_lost, on_error, on_subscribed=None):
         self._node = node
         self._on_message, self._on_lost, self._on_error = on_message, on_lost, on_error
+        self._on_subscribed = on_subscribed or (lambda name: None)
         self._lock = threading.Lock()        # guards the subscription set
         self._subs = {}
         self._never = NeverScheduled()
@@ -244,8 +248,7 @@ class RecorderLoop:
     def adapt(self, name, type_name):
         """(Re-)subscribe ``name`` if its publishers' offers call for another QoS.
 
-        Returns True when a new subscription was made (the caller counts it: the
-        publishers' history may be delivered again).
+        Returns True when a new subscription was made (``on_subscribed`` was told).
         """
         s = self._subs.get(name)
         qos = adapt_request_to_offers(name, offers(self._node, name),
@@ -255,8 +258,26 @@ class RecorderLoop:
             return False
         for text in qos.warnings:
             self._node.get_logger().warn(text)
+        self._subscribe(name, type_name, qos)
+        return True
+
+    def resubscribe(self, name):
+        """Replace ``name``'s subscription by a new one with the same QoS; False if none.
+
+        For a reader that the middleware never delivered to although the topic has
+        publishers (see :class:`~swg_actuator.nodes.analyzer_support.SilenceWatch`): a
+        new reader is discovered and matched afresh.
+        """
+        s = self._subs.get(name)
+        if s is None:
+            return False
+        self._subscribe(name, s.type, s.qos)
+        return True
+
+    def _subscribe(self, name, type_name, qos):
         cls = message_class(type_name)
         with self._lock:
+            s = self._subs.get(name)
             if s is not None:
                 self._node.destroy_subscription(s.sub)
             s = self._subs[name] = _Sub()
@@ -275,7 +296,7 @@ class RecorderLoop:
                                 else DurabilityPolicy.VOLATILE)),
                 raw=True, callback_group=self._never,
                 event_callbacks=SubscriptionEventCallbacks(message_lost=lost))
-        return True
+        self._on_subscribed(name)
 
     def start(self):
         """Start the recorder thread."""
