@@ -93,3 +93,14 @@ def test_a_silent_topic_is_subscribed_again_every_limit_while_it_lasts():
     silence.update('/joint_states', 0)                        # publishers gone: forgotten
     silence.update('/joint_states', 1)
     assert '/joint_states' not in resubscribe_silent(silence, {}, loop, log)
+
+
+def test_only_periodic_topics_are_watched():
+    # a ros2_control stack at rest sends no commands: that silence is no fault
+    clock = _Clock()
+    silence = SilenceWatch(clock, periodic={'/joint_states'})
+    silence.update('/joint_states', 1)
+    silence.update('/joint_commands', 1)
+    clock.ns = int((SILENT_WARN_S + 1.0) * 1e9)
+    assert silence.silent({}).keys() == {'/joint_states'}
+    assert silence.due({}) == ['/joint_states']

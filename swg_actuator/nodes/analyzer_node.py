@@ -28,8 +28,8 @@ from swg_actuator.bag.recording import LOOP_TOPIC_TYPES, TopicRecorder
 from swg_actuator.bag.writer import BagWriteError, BagWriter, default_bag_path
 from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.analyzer_support import (analysis_status, JointFeed, ParameterPoll,
-                                                 recorder_status, resubscribe_silent,
-                                                 SilenceWatch)
+                                                 PERIODIC_TOPICS, recorder_status,
+                                                 resubscribe_silent, SilenceWatch)
 from swg_actuator.nodes.node_parameters import ANALYZER_NODE_SCHEMA
 from swg_actuator.nodes.recorder_loop import (decoder_for, offers, reader_queue_profile,
                                               RecorderLoop)
@@ -84,7 +84,8 @@ class AnalyzerNode(Node):
         if self._sim_time:
             self._feeds['/clock'] = 'clock'
         self._types, self._decoders, self._publisher_counts = {}, {}, {}
-        self._silence = SilenceWatch()
+        self._silence = SilenceWatch(periodic={self.resolve_topic_name(n) for n in
+                                               PERIODIC_TOPICS} | set(self._feeds))
         self._feed = JointFeed(self.worker, v['input_joint'], v['output_joint'])
         for name in sorted(self._recorded | set(self._feeds)):
             self._add_topic(name, known.get(name))
@@ -152,9 +153,8 @@ class AnalyzerNode(Node):
                 self._add_topic(name, types[0])
             else:
                 self.loop.adapt(name, type_name)        # if the publishers' QoS changed
-            self._publisher_counts[name] = self.count_publishers(name)
-            if name in self._feeds:          # periodic: silence is a fault, not a pause
-                self._silence.update(name, self._publisher_counts[name])
+            self._publisher_counts[name] = n = self.count_publishers(name)
+            self._silence.update(name, n)    # periodic topics only: silence is a fault
         resubscribe_silent(self._silence, self.recorder.summary(), self.loop, self.get_logger())
         for poll in self._polls:
             poll.poll()

@@ -17,7 +17,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from swg_actuator.nodes import diagnostics as diag
 
 __all__ = ['ParameterPoll', 'JointFeed', 'analysis_status', 'recorder_status', 'SilenceWatch',
-           'SILENT_WARN_S', 'resubscribe_silent']
+           'SILENT_WARN_S', 'PERIODIC_TOPICS', 'resubscribe_silent']
 
 
 class ParameterPoll:
@@ -134,6 +134,10 @@ def analysis_status(outcome, ratio):
 
 #: Seconds a topic may have publishers and deliver nothing before the recorder says so.
 SILENT_WARN_S = 5.0
+#: Topics published every period while their publishers run (relative names): silence
+#: on them is a fault.  Commands are not: a ros2_control stack at rest sends none.
+PERIODIC_TOPICS = ('joint_states', 'motor_states', 'gear_torque', 'motor_torque',
+                   'gear_deflection', 'setpoint', '/clock')
 
 
 class SilenceWatch:
@@ -143,20 +147,24 @@ class SilenceWatch:
     shared memory and over UDP, in 2–3 of 20 recorders restarted beside a running
     loop) has no stamps to count a loss from; the time without data is what can be
     reported, and a new subscription is what can be tried (:meth:`due`: one every
-    :data:`SILENT_WARN_S` while it lasts, counted in :attr:`resubscriptions`).  Meant
-    for periodic topics (joint_states, setpoint), not for event topics such as
-    /parameter_events, whose publishers may stay quiet for good.
+    :data:`SILENT_WARN_S` while it lasts, counted in :attr:`resubscriptions`).  Only
+    the ``periodic`` topics are watched (None: every topic updated): not event topics
+    such as /parameter_events, nor commands, whose publishers may stay quiet for good
+    (TopicBasedSystem sends none while a robot rests).
     """
 
-    def __init__(self, clock_ns=time.monotonic_ns):
+    def __init__(self, clock_ns=time.monotonic_ns, periodic=None):
         self._clock_ns = clock_ns
+        self._periodic = None if periodic is None else frozenset(periodic)
         self._since = {}
         self._tried = {}
         #: New subscriptions made per topic because it stayed silent.
         self.resubscriptions = {}
 
     def update(self, topic: str, publishers: int) -> None:
-        """Note the publisher count of ``topic`` now."""
+        """Note the publisher count of ``topic`` now (ignored if it is not periodic)."""
+        if self._periodic is not None and topic not in self._periodic:
+            return
         if publishers <= 0:
             self._since.pop(topic, None)
             self._tried.pop(topic, None)
