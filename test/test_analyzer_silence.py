@@ -9,8 +9,9 @@ again once it delivers, and nothing for a topic without publishers.
 
 from swg_actuator.bag.recording import TopicRecorder
 from swg_actuator.nodes import diagnostics as diag
-from swg_actuator.nodes.analyzer_support import (recorder_status, resubscribe_silent,
-                                                 SILENT_WARN_S, SilenceWatch)
+from swg_actuator.nodes.analyzer_support import (recorder_status, RESUBSCRIBE_MAX_S,
+                                                 resubscribe_silent, SILENT_WARN_S,
+                                                 SilenceWatch)
 
 
 class _Clock:
@@ -65,34 +66,44 @@ class _Logger:
         self.lines.append(text)
 
 
-def test_a_silent_topic_is_subscribed_again_every_limit_while_it_lasts():
+def test_a_silent_topic_is_subscribed_again_at_doubling_intervals_while_it_lasts():
     clock = _Clock()
     silence = SilenceWatch(clock)
     loop, log = _Loop(), _Logger()
     silence.update('/joint_states', 1)
     silence.update('/setpoint', 1)
     silence.update('/unknown', 1)
-    clock.ns = int((SILENT_WARN_S - 0.5) * 1e9)
-    assert resubscribe_silent(silence, {}, loop, log) == []
-    clock.ns = int((SILENT_WARN_S + 0.5) * 1e9)
-    assert resubscribe_silent(silence, {'/setpoint': {}}, loop, log) == ['/joint_states']
-    assert loop.made == ['/joint_states', '/unknown']          # /setpoint delivers
-    assert log.lines == ['/joint_states: nothing received although published; '
-                         'subscribed again']
-    clock.ns += int(SILENT_WARN_S * 0.5 * 1e9)
-    assert resubscribe_silent(silence, {}, loop, log) == ['/setpoint']   # its first time
-    clock.ns += int(SILENT_WARN_S * 0.6 * 1e9)                # a limit after the first
-    assert resubscribe_silent(silence, {}, loop, log) == ['/joint_states']
-    assert silence.resubscriptions == {'/joint_states': 2, '/unknown': 2, '/setpoint': 1}
+    s = int(SILENT_WARN_S * 1e9)
+
+    def at(t_ns, received=()):
+        clock.ns = t_ns
+        return resubscribe_silent(silence, set(received), loop, log)
+    assert at(s - 10**8) == []
+    assert at(s + 10**8, {'/setpoint'}) == ['/joint_states']    # /setpoint delivers
+    assert loop.made == ['/joint_states', '/unknown']           # /unknown: no subscription
+    assert at(2 * s) == ['/setpoint']                            # its first time
+    on = {'/setpoint'}                                           # then it delivers
+    assert at(3 * s, on) == []               # /joint_states waits 2 limits after its first
+    assert at(3 * s + 2 * 10**8, on) == ['/joint_states']
+    assert at(7 * s, on) == []                                   # then 4 limits
+    assert at(7 * s + 3 * 10**8, on) == ['/joint_states']
+    assert silence.resubscriptions['/joint_states'] == 3
+    assert log.lines == [f'{t}: nothing received although published; subscribed again'
+                         for t in ('/joint_states', '/setpoint')]      # once per topic
     recorder = TopicRecorder(None)
     recorder.add('/joint_states', 'sensor_msgs/msg/JointState')
     level, message, values = _status(recorder, silence, {'/joint_states': 1})
-    assert level == diag.WARN and '/joint_states (1 publishers, 11 s, subscribed again 2×)' \
+    assert level == diag.WARN and '/joint_states (1 publishers, 35 s, subscribed again 3×)' \
         in message
-    assert values['resubscribed /joint_states'] == '2'
+    assert values['resubscribed /joint_states'] == '3'
+    t = 7 * s + 3 * 10**8 + 8 * s                                # then 8 limits (40 s)
+    assert at(t - 10**8, on) == [] and at(t + 10**8, on) == ['/joint_states']
+    t += int(RESUBSCRIBE_MAX_S * 1e9) + 10**8                    # 16 limits: capped at 60 s
+    assert at(t - 10**8, on) == [] and at(t + 10**8, on) == ['/joint_states']
+    assert silence.resubscriptions['/joint_states'] == 5
     silence.update('/joint_states', 0)                        # publishers gone: forgotten
     silence.update('/joint_states', 1)
-    assert '/joint_states' not in resubscribe_silent(silence, {}, loop, log)
+    assert '/joint_states' not in at(t + 2 * 10**8)
 
 
 def test_only_periodic_topics_are_watched():

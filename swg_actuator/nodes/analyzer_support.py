@@ -17,7 +17,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from swg_actuator.nodes import diagnostics as diag
 
 __all__ = ['ParameterPoll', 'JointFeed', 'analysis_status', 'recorder_status', 'SilenceWatch',
-           'SILENT_WARN_S', 'PERIODIC_TOPICS', 'resubscribe_silent']
+           'SILENT_WARN_S', 'RESUBSCRIBE_MAX_S', 'PERIODIC_TOPICS', 'resubscribe_silent']
 
 
 class ParameterPoll:
@@ -134,6 +134,8 @@ def analysis_status(outcome, ratio):
 
 #: Seconds a topic may have publishers and deliver nothing before the recorder says so.
 SILENT_WARN_S = 5.0
+#: Longest wait (s) between two new subscriptions of a topic that stays silent.
+RESUBSCRIBE_MAX_S = 60.0
 #: Topics published every period while their publishers run (relative names): silence
 #: on them is a fault.  Commands are not: a ros2_control stack at rest sends none.
 PERIODIC_TOPICS = ('joint_states', 'motor_states', 'gear_torque', 'motor_torque',
@@ -146,8 +148,9 @@ class SilenceWatch:
     A recorder that sees a publisher but receives nothing (seen with Fast DDS, over
     shared memory and over UDP, in 2–3 of 20 recorders restarted beside a running
     loop) has no stamps to count a loss from; the time without data is what can be
-    reported, and a new subscription is what can be tried (:meth:`due`: one every
-    :data:`SILENT_WARN_S` while it lasts, counted in :attr:`resubscriptions`).  Only
+    reported, and a new subscription is what can be tried (:meth:`due`: after
+    :data:`SILENT_WARN_S`, then at doubling intervals, counted in
+    :attr:`resubscriptions`).  Only
     the ``periodic`` topics are watched (None: every topic updated): not event topics
     such as /parameter_events, nor commands, whose publishers may stay quiet for good
     (TopicBasedSystem sends none while a robot rests).
@@ -175,13 +178,17 @@ class SilenceWatch:
         """Return the silent topics due for a new subscription now, and count them.
 
         A topic is due once it has had publishers for :data:`SILENT_WARN_S` with
-        nothing in ``received`` (topic names that delivered anything), and again every
-        :data:`SILENT_WARN_S` after its last new subscription.
+        nothing in ``received`` (topic names that delivered anything), and again after
+        twice the previous wait (10, 20, 40 s, ... at most :data:`RESUBSCRIBE_MAX_S`):
+        a publisher that is slow to start (sim_node compiling its kernels) must not
+        have its new reader replaced before it can match.
         """
         now = self._clock_ns()
         out = []
         for t, t0 in self._since.items():
-            if t not in received and (now - self._tried.get(t, t0)) * 1e-9 > SILENT_WARN_S:
+            n = self.resubscriptions.get(t, 0)
+            wait = min(SILENT_WARN_S * 2 ** n, RESUBSCRIBE_MAX_S)
+            if t not in received and (now - self._tried.get(t, t0)) * 1e-9 > wait:
                 self._tried[t] = now
                 self.resubscriptions[t] = self.resubscriptions.get(t, 0) + 1
                 out.append(t)
@@ -202,7 +209,8 @@ def resubscribe_silent(silence, received, loop, logger):
     """
     done = [t for t in silence.due(received) if loop.resubscribe(t)]
     for t in done:
-        logger.warn(f'{t}: nothing received although published; subscribed again')
+        if silence.resubscriptions[t] == 1:       # later ones: counted in /diagnostics
+            logger.warn(f'{t}: nothing received although published; subscribed again')
     return done
 
 
