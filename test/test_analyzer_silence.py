@@ -1,10 +1,11 @@
 """analyzer_node's recorder status names a periodic topic that is published and never arrives.
 
 A restarted recorder can see sim_node as a publisher of joint_states and receive
-nothing (seen in the 600 s soak with Fast DDS's shared-memory transport); with no
-stamps there is no gap to count, so the silence itself is reported: WARN once a
-topic has had publishers for more than SILENT_WARN_S with nothing received, OK
-again once it delivers, and nothing for a topic without publishers.
+nothing (seen in the soaks with Fast DDS); with no stamps there is no gap to count,
+so the silence itself is reported: WARN once a topic has had publishers for more
+than SILENT_WARN_S with nothing received, OK again once it delivers, and nothing for
+a topic without publishers; the bag's counts carry it; and the topic is subscribed
+again at doubling intervals while it lasts.
 """
 
 from swg_actuator.bag.recording import TopicRecorder
@@ -115,3 +116,23 @@ def test_only_periodic_topics_are_watched():
     clock.ns = int((SILENT_WARN_S + 1.0) * 1e9)
     assert silence.silent({}).keys() == {'/joint_states'}
     assert silence.due({}) == ['/joint_states']
+
+
+def test_the_bag_counts_say_how_long_a_topic_was_silent(tmp_path):
+    # a recorder that receives nothing has no stamps to count a loss from: its bag's
+    # counts (metadata.yaml, and those stored with each chunk for `recover`) say so
+    from swg_actuator.bag.writer import BagWriter
+    clock = _Clock()
+    silence = SilenceWatch(clock)
+    recorder = TopicRecorder(BagWriter(tmp_path / 'bag'))
+    recorder.silence = silence
+    recorder.add('/joint_states', 'sensor_msgs/msg/JointState')
+    silence.update('/joint_states', 1)
+    clock.ns = int((SILENT_WARN_S + 7.2) * 1e9)
+    silence.due(set())
+    for counts in (recorder.custom_data(), recorder.loss_data()):
+        assert counts['recorder./joint_states.silent_s'] == '12'
+        assert counts['recorder./joint_states.resubscribed'] == '1'
+    recorder.close()
+    meta = (tmp_path / 'bag' / 'metadata.yaml').read_text()
+    assert "recorder./joint_states.silent_s: '12'" in meta

@@ -348,6 +348,10 @@ class TopicRecorder:
         self._dedup_window = dedup_window
         self._lock = threading.Lock()
         self.stats: Dict[str, TopicStats] = {}
+        #: What watches topics that have publishers and deliver nothing (``silent(received)``
+        #: → {topic: s}, ``resubscriptions`` {topic: n}), or None: its figures go into the
+        #: bag's counts too, since such a loss has no stamps to be counted from.
+        self.silence = None
         if writer is not None:
             writer.counts_source = self.loss_data    # stored with every flushed chunk
 
@@ -477,14 +481,27 @@ class TopicRecorder:
                                ('stamp_gaps', g.gaps), ('missing_in_gaps', g.missing),
                                ('time_base_shifts', g.time_base_shifts)):
                 data[f'recorder.{name}.{key}'] = str(value)
+        data.update(self._silence_data({n for n, st in self.stats.items() if st.received}))
+        return data
+
+    def _silence_data(self, received) -> Dict[str, str]:
+        """``silent_s`` (whole seconds) and ``resubscribed`` per topic, from :attr:`silence`."""
+        watch = self.silence
+        if watch is None:
+            return {}
+        data = {f'recorder.{t}.silent_s': f'{v:.0f}' for t, v in watch.silent(received).items()}
+        data.update({f'recorder.{t}.resubscribed': str(n)
+                     for t, n in list(watch.resubscriptions.items())})   # executor's
         return data
 
     def custom_data(self) -> Dict[str, str]:
         """Return the counts as rosbag2 ``custom_data``: ``recorder.<topic>.<key>`` → str."""
         data = {'recorder.lost_total': str(self.lost_total())}
-        for name, row in self.summary().items():
+        summary = self.summary()
+        for name, row in summary.items():
             for key, value in row.items():
                 data[f'recorder.{name}.{key}'] = str(value)
+        data.update(self._silence_data(summary))
         return data
 
     def close(self) -> None:

@@ -84,8 +84,8 @@ class AnalyzerNode(Node):
         if self._sim_time:
             self._feeds['/clock'] = 'clock'
         self._types, self._decoders, self._publisher_counts = {}, {}, {}
-        self._silence = SilenceWatch(periodic={self.resolve_topic_name(n) for n in
-                                               PERIODIC_TOPICS} | set(self._feeds))
+        self._silence = self.recorder.silence = SilenceWatch(periodic={
+            self.resolve_topic_name(n) for n in PERIODIC_TOPICS} | set(self._feeds))
         self._feed = JointFeed(self.worker, v['input_joint'], v['output_joint'])
         for name in sorted(self._recorded | set(self._feeds)):
             self._add_topic(name, known.get(name))

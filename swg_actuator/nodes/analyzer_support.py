@@ -197,7 +197,7 @@ class SilenceWatch:
     def silent(self, summary):
         """Return {topic: seconds with publishers and nothing received} beyond the limit."""
         now = self._clock_ns()
-        return {t: (now - t0) * 1e-9 for t, t0 in self._since.items()
+        return {t: (now - t0) * 1e-9 for t, t0 in list(self._since.items())   # any thread
                 if t not in summary and (now - t0) * 1e-9 > SILENT_WARN_S}
 
 
