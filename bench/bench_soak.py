@@ -146,7 +146,8 @@ def _bag_loss(bag, published):
                 'published_in_span': int(b - a), 'missing_in_bag': int(b - a),
                 'not_seen_by_probe': 0,
                 'recorder_missing': None if rec is None else int(rec),
-                'recorder_lost_total': custom.get('recorder.lost_total')}
+                'recorder_lost_total': custom.get('recorder.lost_total'),
+                'recorder_silent_s': custom.get('recorder./joint_states.silent_s')}
     st = np.unique(np.array(stamps, dtype=np.int64))
     a, b = np.searchsorted(published, [st[0], st[-1] + 1])
     span = published[a:b]
@@ -156,7 +157,8 @@ def _bag_loss(bag, published):
             'missing_in_bag': missing_in_bag,
             'not_seen_by_probe': int(len(st) - np.isin(st, span).sum()),
             'recorder_missing': None if rec is None else int(rec),
-            'recorder_lost_total': custom.get('recorder.lost_total')}
+            'recorder_lost_total': custom.get('recorder.lost_total'),
+            'recorder_silent_s': custom.get('recorder./joint_states.silent_s')}
 
 
 def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=None,
@@ -369,9 +371,12 @@ def summary(res):
         bad = sum(1 for r in rows if r.get('missing_in_bag'))
         exact = sum(1 for r in rows if 'missing_in_bag' in r and
                     (r.get('recorder_missing') or 0) == r['missing_in_bag'])
+        empty = [r for r in rows if not r.get('states')]
+        said = sum(1 for r in empty if r.get('recorder_silent_s'))
         lines.append(f'{label}: {len(rows)} bags, {states} states, missing inside '
                      f'{miss} ({bad} bags), recorder counted {rec} (exact in {exact} of '
-                     f'{len(rows)} bags)')
+                     f'{len(rows)} bags); {len(empty)} bags without any state, '
+                     f'{said} of them saying for how long joint_states was silent')
     s = res['sim_stalls']
     if s:
         lines.append(f"sim write periods: worst {s['worst_ms']:.2f} ms, p99 {s['p99_ms']:.3f}"
