@@ -219,3 +219,22 @@ def test_recover_keeps_split_files_in_order_and_the_recorders_counts(tmp_path):
     assert meta['relative_file_paths'] == [f'killed_{k}.mcap' for k in range(13)]
     assert meta['custom_data'] == {'recorder./joint_states.missing_in_gaps': '7'}
     assert BagReader(bag).topics['/joint_states'].count == 12_500
+
+
+def test_the_periodic_metadata_rewrite_holds_the_writer_lock(tmp_path, monkeypatch):
+    # the recording thread's split rewrites metadata.yaml through the same temporary
+    # file: the executor thread's periodic rewrite, unlocked, raced it and one rename
+    # found the file gone ("No such file or directory": the recorder stopped for good)
+    import swg_actuator.bag.writer as writer_module
+    w = writer_module.BagWriter(tmp_path / 'bag')
+    held = []
+    real = writer_module.write_metadata
+
+    def checked(bag_dir, meta):
+        held.append(w.lock._is_owned())
+        real(bag_dir, meta)
+    monkeypatch.setattr(writer_module, 'write_metadata', checked)
+    w.metadata_interval, w._last_meta = 1e-9, 0.0
+    w.maybe_flush()
+    w.close()
+    assert held and all(held)

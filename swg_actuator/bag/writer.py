@@ -393,7 +393,13 @@ class BagWriter:
         if now - self._last_flush >= self.flush_interval:
             self.flush()
         if self.metadata_interval > 0 and now - self._last_meta >= self.metadata_interval:
-            self._write_metadata()
+            # Under the lock: a split on the recording thread rewrites metadata.yaml too,
+            # through the same temporary file (unlocked, one rename found it gone and the
+            # recorder stopped: "writing metadata.yaml: No such file or directory", after
+            # 20 min of a 1-hour soak), and _metadata() reads the file and topic lists.
+            with self._lock:
+                if not self.closed:
+                    self._write_metadata()
 
     def flush(self):
         """Close the open chunk and push everything written so far to the OS."""
