@@ -24,7 +24,8 @@ class _Clock:
 
 
 def _status(recorder, silence, publishers):
-    st = recorder_status(recorder, True, '/tmp/bag', 0, publishers, silence)
+    recorder.silence = silence
+    st = recorder_status(recorder, True, '/tmp/bag', 0, publishers)
     return st.level, st.message, {kv.key: kv.value for kv in st.values}
 
 

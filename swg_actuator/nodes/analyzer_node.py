@@ -206,8 +206,7 @@ class AnalyzerNode(Node):
             ana.values += diag.key_values(self._feed.unmatched_values())
             now = self.get_clock().now()
             rec = recorder_status(self.recorder, self.params.values['record'], self.bag_path,
-                                  now.nanoseconds, dict(self._publisher_counts),
-                                  self._silence)
+                                  now.nanoseconds, dict(self._publisher_counts))
             if self.recorder.writer is not None:
                 self.recorder.writer.set_custom_data(self.recorder.custom_data())
             self._diag_pub.publish(diag.diagnostic_array(now.to_msg(), [ana, rec]))

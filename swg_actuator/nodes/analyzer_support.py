@@ -150,10 +150,10 @@ class SilenceWatch:
     loop) has no stamps to count a loss from; the time without data is what can be
     reported, and a new subscription is what can be tried (:meth:`due`: after
     :data:`SILENT_WARN_S`, then at doubling intervals, counted in
-    :attr:`resubscriptions`).  Only
-    the ``periodic`` topics are watched (None: every topic updated): not event topics
-    such as /parameter_events, nor commands, whose publishers may stay quiet for good
-    (TopicBasedSystem sends none while a robot rests).
+    :attr:`resubscriptions`).  Only the ``periodic`` topics are watched (None: every
+    topic updated): not event topics such as /parameter_events, nor commands, whose
+    publishers may stay quiet for good (TopicBasedSystem sends none while a robot
+    rests).
     """
 
     def __init__(self, clock_ns=time.monotonic_ns, periodic=None):
@@ -190,7 +190,7 @@ class SilenceWatch:
             wait = min(SILENT_WARN_S * 2 ** n, RESUBSCRIBE_MAX_S)
             if t not in received and (now - self._tried.get(t, t0)) * 1e-9 > wait:
                 self._tried[t] = now
-                self.resubscriptions[t] = self.resubscriptions.get(t, 0) + 1
+                self.resubscriptions[t] = n + 1
                 out.append(t)
         return out
 
@@ -214,17 +214,19 @@ def resubscribe_silent(silence, received, loop, logger):
     return done
 
 
-def recorder_status(recorder, record, bag_path, now_ns, publishers, silence=None):
+def recorder_status(recorder, record, bag_path, now_ns, publishers):
     """Return the ``analyzer_node: recorder`` status.
 
     WARN when anything was lost (middleware losses, missing messages in stamp gaps,
     malformed messages skipped), with the counts per topic, or when a topic has had
-    publishers for more than :data:`SILENT_WARN_S` and delivered nothing
-    (``silence``, a :class:`SilenceWatch`); ERROR when the bag cannot be written.
+    publishers for more than :data:`SILENT_WARN_S` and delivered nothing (the
+    recorder's ``silence``, a :class:`SilenceWatch`); ERROR when the bag cannot be
+    written.
     ``publishers`` maps topic → publishers discovered (a writer can see a reader
     matched before the reader has matched it; a careful publisher waits for it).
     """
     summary = recorder.summary(now_ns)
+    silence = recorder.silence
     silent = silence.silent(summary) if silence is not None else {}
     lost = recorder.lost_total()
     recorded = sum(row['recorded'] for row in summary.values())
