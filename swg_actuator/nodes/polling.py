@@ -130,11 +130,12 @@ class SubscriberCheck:
     """Whether a publisher has subscribers, asked of the middleware every ``every`` calls.
 
     A loop publishing a volatile topic that nobody reads still pays for each message
-    (Fast DDS stores it in the writer's history: about 1 % of a core at 1 kHz on this
-    machine); asking rmw every period would cost about as much again.  So the count is
-    refreshed every ``every`` calls: a new subscriber gets its first message at most
-    ``every`` periods after it matched.  Not for transient-local topics, whose history
-    a late subscriber is owed.
+    (Fast DDS stores it in the writer's history; in a profile of sim_node's one-joint
+    loop on a 2-core machine, 2026-12-15, the write of motor_states without a reader
+    took about 6 % of the loop thread's samples).  The count is asked of rmw only
+    every ``every`` calls, not every period: a new subscriber gets its first message at
+    most ``every`` periods after it matched.  Not for transient-local topics, whose
+    history a late subscriber is owed.
 
     Examples
     --------
