@@ -131,11 +131,11 @@ class SubscriberCheck:
 
     A loop publishing a volatile topic that nobody reads still pays for each message
     (Fast DDS stores it in the writer's history; in a profile of sim_node's one-joint
-    loop on a 2-core machine, 2026-12-15, the write of motor_states without a reader
-    took about 6 % of the loop thread's samples).  The count is asked of rmw only
-    every ``every`` calls, not every period: a new subscriber gets its first message at
-    most ``every`` periods after it matched.  Not for transient-local topics, whose
-    history a late subscriber is owed.
+    loop on a 2-core machine, 2026-12-15, the line writing motor_states without a
+    reader, an environment lookup included, took 6.2 % of the process's samples).
+    The count is asked of rmw only every ``every`` calls, not every period: a new
+    subscriber gets its first message at most ``every`` periods after it matched.
+    Not for transient-local topics, whose history a late subscriber is owed.
 
     Examples
     --------
