@@ -117,19 +117,15 @@ def _read_states(bag):
         return read()
 
 
-def _bag_stamps(bag):
-    """Return the header stamps of a bag's joint_states (ns; empty if it has no file)."""
-    got = _read_states(bag)
-    return np.array(got[1] if got else [], dtype=np.int64)
-
-
-def _bag_loss(bag, published):
+def _bag_loss(bag, published, got=False):
     """Return the bag's joint_states against what the sim published over its span.
 
     ``published`` is the sorted array of header stamps the probe received (the sim's
     states, its slips included: a span the sim skipped is not missing from the bag).
+    ``got``: the bag's :func:`_read_states`, if already read.
     """
-    got = _read_states(bag)
+    if got is False:
+        got = _read_states(bag)
     if got is None:
         return None
     r, stamps = got
@@ -339,7 +335,8 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
         log.close()
     text = (out / 'nodes.log').read_text(errors='replace')
     published = np.unique(np.array(probe.stamps, dtype=np.int64))
-    seen = [published] + [_bag_stamps(b) for b in [long_bag] + bags]
+    read = {b: _read_states(b) for b in [long_bag] + bags}    # each bag once
+    seen = [published] + [np.array(got[1], dtype=np.int64) for got in read.values() if got]
     stalls = stall_figures(probe.source_ns, kills_ns, kill_every, window, probe.stamps,
                            np.unique(np.concatenate(seen)))
     slopes = {n: _slope_mib_per_h(s, warmup) for n, s in rss.items()
@@ -352,8 +349,8 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             'memory_slope_mib_per_h': slopes,
             'analyzer_long_rss_mib_per_minute': long_curve,
             'cpu_percent': {n: round(c, 1) for n, c in cpu.items()},
-            'bag_long': _bag_loss(long_bag, published),
-            'bags_killed': [b for b in (_bag_loss(b, published) for b in bags)
+            'bag_long': _bag_loss(long_bag, published, read[long_bag]),
+            'bags_killed': [b for b in (_bag_loss(b, published, read[b]) for b in bags)
                             if b is not None],
             'out_dir': str(out)}
 
