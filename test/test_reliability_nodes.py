@@ -22,7 +22,16 @@ from ros_harness import child_env, DOMAIN_ID, NodeProcess, Probe
 from swg_actuator.nodes.loop_thread import GIL_SWITCH_S, LoopThread, loop_failures
 
 
-def test_loop_thread_that_raises_shuts_its_context_down():
+@pytest.fixture
+def cpython_switch_interval():
+    """Start from CPython's 5 ms GIL switch interval; restore the process's afterwards."""
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(5e-3)
+    yield
+    sys.setswitchinterval(before)
+
+
+def test_loop_thread_that_raises_shuts_its_context_down(cpython_switch_interval):
     context = Context()
     rclpy.init(context=context, domain_id=DOMAIN_ID)
     node = rclpy.create_node('loop_failure_probe', context=context)
@@ -34,10 +43,9 @@ def test_loop_thread_that_raises_shuts_its_context_down():
             raise RuntimeError('boom in pass 3')
         time.sleep(0.001)
     loop = LoopThread(node, once, 'unit_loop')
-    switch = sys.getswitchinterval()
     try:
         loop.start()
-        assert sys.getswitchinterval() == pytest.approx(GIL_SWITCH_S) and switch > 1e-3
+        assert sys.getswitchinterval() == pytest.approx(GIL_SWITCH_S)   # not 5 ms
         deadline = time.monotonic() + 10.0
         while loop.is_alive() and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -48,13 +56,12 @@ def test_loop_thread_that_raises_shuts_its_context_down():
         assert 'test_reliability_nodes.py' in loop.failure and '\n' not in loop.failure
         assert loop_failures(context) == [loop.failure]
     finally:
-        sys.setswitchinterval(switch)
         loop.stop()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
 
 
-def test_loop_thread_stopped_or_shut_down_is_no_failure():
+def test_loop_thread_stopped_or_shut_down_is_no_failure(cpython_switch_interval):
     context = Context()
     rclpy.init(context=context, domain_id=DOMAIN_ID)
     node = rclpy.create_node('loop_stop_probe', context=context)
