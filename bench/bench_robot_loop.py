@@ -198,13 +198,14 @@ def main(argv=None):
                          'side (default: once, with sim_node\'s default)')
     ap.add_argument('--json', help='also write the figures to this file')
     args = ap.parse_args(argv)
-    bad_lead = [x for x in args.publish_lead or () if not 0.0 <= x < 1.0 / args.rate]
-    if bad_lead:
-        print(f'publish-lead = {bad_lead[0]!r} refused: allowed 0 <= S < 1/rate', file=sys.stderr)
-        return 2
     if args.duration <= 0.0 or args.rate <= 0.0 or args.cm_rate <= 0:
         print(f'duration = {args.duration}, rate = {args.rate}, cm-rate = {args.cm_rate} '
               'refused: all must be positive', file=sys.stderr)
+        return 2
+    bad_lead = [x for x in args.publish_lead or () if not 0.0 <= x < 1.0 / args.rate]
+    if bad_lead:
+        print(f'publish-lead = {bad_lead[0]!r} refused: allowed 0 <= S < 1/rate = '
+              f'{1.0 / args.rate:g} s', file=sys.stderr)
         return 2
     domain = (os.getpid() % 100) + 1
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
