@@ -5,7 +5,8 @@ A ``builtin_interfaces/Time`` holds ``sec`` (int32) and ``nanosec`` (uint32, bel
 integer nanoseconds.  No ROS import: any object with ``sec`` and ``nanosec`` works.
 """
 
-__all__ = ['NS_PER_S', 'stamp_parts_to_ns', 'stamp_to_ns', 'ns_to_stamp_parts']
+__all__ = ['NS_PER_S', 'stamp_parts_to_ns', 'stamp_to_ns', 'ns_to_stamp_parts', 'ns_to_text',
+           'text_to_ns']
 
 #: Nanoseconds per second.
 NS_PER_S = 1_000_000_000
@@ -38,3 +39,26 @@ def ns_to_stamp_parts(ns):
     (-1, 999999999)
     """
     return divmod(int(ns), NS_PER_S)
+
+
+def ns_to_text(ns):
+    """Return ``ns`` as exact decimal seconds text, ``'<sec>.<nanosec, 9 digits>'``.
+
+    A float keeps about 0.2 µs of an epoch stamp; the text keeps every nanosecond
+    (diagnostics carry values as text).
+
+    Examples
+    --------
+    >>> ns_to_text(1765000000123456789)
+    '1765000000.123456789'
+    >>> text_to_ns(ns_to_text(-1))
+    -1
+    """
+    sec, nanosec = ns_to_stamp_parts(ns)
+    return f'{sec}.{nanosec:09d}'
+
+
+def text_to_ns(text):
+    """Parse :func:`ns_to_text`'s ``'<sec>.<nanosec>'`` back to integer ns."""
+    sec, _, frac = str(text).partition('.')
+    return stamp_parts_to_ns(sec, (frac + '000000000')[:9] if frac else 0)

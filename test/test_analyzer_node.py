@@ -263,3 +263,33 @@ def test_analyzer_runs_openblas_on_one_thread_unless_the_user_chose():
     two = _blas_after_import(dict(env, OPENBLAS_NUM_THREADS='2'))
     assert one[0] == '1' and two[0] == '2'
     assert one[1] < two[1]
+
+
+def test_analysis_status_names_its_window_by_exact_header_stamps():
+    """The status's window stamps are the samples' own stamps, to the nanosecond.
+
+    An epoch stamp as a float keeps ~0.2 µs; the window must be cuttable from a bag
+    exactly, so it goes out as ``<sec>.<nanosec>`` text counted from the first sample.
+    """
+    import numpy as np
+
+    from swg_actuator.analysis.online import OnlineAnalyzer
+    from swg_actuator.analysis.worker import AnalysisWorker
+    from swg_actuator.nodes.analyzer_support import analysis_status
+    from swg_actuator.stamps import text_to_ns
+
+    t0_ns, f = 1_765_800_000_123_456_789, 2.0
+    worker = AnalysisWorker(OnlineAnalyzer(window_periods=4, excitation_frequency=f))
+    for k in range(3001):                       # 3 s at 1 kHz, the last sample at t0 + 3 s
+        t = k * 1e-3
+        worker.add_setpoint(t0_ns + k * 1_000_000, np.sin(2 * np.pi * f * t))
+        worker.add_state(t0_ns + k * 1_000_000, 0.0, np.sin(2 * np.pi * f * t - 0.1))
+    outcome = worker.run_once()
+    assert outcome.stamp0_ns == t0_ns
+    vals = {kv.key: kv.value for kv in analysis_status(outcome, 80.0).values}
+    # 4 periods of 0.5 s (the ring gives 2.1 s, trimmed to whole periods) ending at the
+    # last sample
+    assert text_to_ns(vals['window_end_stamp']) == t0_ns + 3_000_000_000
+    assert text_to_ns(vals['window_start_stamp']) == t0_ns + 1_000_000_000
+    assert vals['periods'] == '4'
+    assert abs(float(vals['phase_lag_deg']) - np.degrees(0.1)) < 1e-3

@@ -17,12 +17,17 @@ __all__ = ['AnalysisOutcome', 'AnalysisWorker']
 
 
 class AnalysisOutcome(NamedTuple):
-    """One analysis run: the result (None while waiting for data) or why it failed."""
+    """One analysis run: the result (None while waiting for data) or why it failed.
+
+    The result's times are seconds after ``stamp0_ns``, the header stamp (ns) of the first
+    sample the worker took (None before any): stamp of t = ``stamp0_ns`` + t·1e9.
+    """
 
     result: object
     failure: str
     elapsed_s: float
     failures: int
+    stamp0_ns: Optional[int] = None
 
 
 class AnalysisWorker:
@@ -108,7 +113,8 @@ class AnalysisWorker:
         except Exception as exc:  # noqa: BLE001 - a window it cannot use is reported
             result, failure = None, f'{type(exc).__name__}: {exc}'
             self.failures += 1
-        return AnalysisOutcome(result, failure, time.perf_counter() - start, self.failures)
+        return AnalysisOutcome(result, failure, time.perf_counter() - start, self.failures,
+                               self._t0_ns)
 
     def start(self) -> None:
         """Start the worker thread."""

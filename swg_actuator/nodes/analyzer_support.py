@@ -15,6 +15,7 @@ from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
 from swg_actuator.nodes import diagnostics as diag
+from swg_actuator.stamps import ns_to_text
 
 __all__ = ['ParameterPoll', 'JointFeed', 'analysis_status', 'recorder_status', 'SilenceWatch',
            'SILENT_WARN_S', 'RESUBSCRIBE_MAX_S', 'PERIODIC_TOPICS', 'resubscribe_silent']
@@ -122,6 +123,12 @@ def analysis_status(outcome, ratio):
             s = result.sine
             message = f'phase lag {s.phase_lag_deg:.2f} deg at {s.frequency_hz:.4g} Hz'
             values.update(s.as_dict())
+            if outcome.stamp0_ns is not None:
+                # t_start/t_end count from the first sample taken; the stamps name the
+                # window in the recording's own time base (a bag's header stamps)
+                t0 = outcome.stamp0_ns
+                values['window_start_stamp'] = ns_to_text(t0 + round(s.t_start * 1e9))
+                values['window_end_stamp'] = ns_to_text(t0 + round(s.t_end * 1e9))
         for st in result.steps[-1:]:
             values.update({f'step.{k}': v for k, v in st.as_dict().items()})
         if result.limit_cycle is not None:
