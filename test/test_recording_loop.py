@@ -3,13 +3,17 @@
 sim_node, controller_node, setpoint_node and analyzer_node run as real processes
 for 60 s at 1 kHz (issue 4).  sim_node counts the joint_states it publishes and,
 on SIGINT, waits for its reliable readers to acknowledge the tail before it
-prints the count; the bag, read back by the independent ``rosbags`` library,
-must hold exactly that many.  The last online phase lag and the offline fit of
-the same window cut from the bag (the analysis status names it by header stamps)
-must agree within 0.01° (the issue's bar: 0.2°).  The window, not the whole bag:
-on a loaded machine the loop's own lag drifts over the minute (3.72° in the last
-window, 3.94° over the whole bag, measured on a 2-core machine under load), which
-is no disagreement between the analyzers.
+prints the count and its first and last stamps; the bag, read back by the
+independent ``rosbags`` library, must hold every state from the first it got (the
+state topics are volatile: the states before the recorder matched sim_node are
+discovery, bounded to 10 s) to the sim's last, and nothing twice.
+
+The last online phase lag and the offline fit of the same window cut from the bag
+(the analysis status names it by header stamps) must agree within 0.01° (the
+issue's bar: 0.2°).  The window, not the whole bag: on a loaded machine the loop's
+own lag drifts over the minute (3.72° in the last window, 3.94° over the whole
+bag, measured on a 2-core machine under load), which is no disagreement between
+the analyzers.
 """
 
 import json
@@ -66,8 +70,8 @@ def test_live_loop_recorded_without_loss(tmp_path):
             '-p', f'bag_path:={bag}', '-p', 'publish_rate:=2.0',
             '-p', 'topics:=[joint_states, joint_commands, setpoint]'], log_dir=tmp_path)
         procs.append(ana)
-        # The recorder is up before the loop starts, as with `ros2 bag record`: sim_node's
-        # 5 s of transient-local history covers discovery, not a recorder started later.
+        # The recorder is up before the loop starts, as with `ros2 bag record`; the state
+        # topics are volatile, so it is owed every state from when it matched sim_node.
         probe.spin_until(lambda: any(st.name.endswith('recorder') for a in diags
                                      for st in a.status), 60.0, 'analyzer_node diagnostics')
         sim = NodeProcess('sim_node', [
@@ -87,15 +91,20 @@ def test_live_loop_recorded_without_loss(tmp_path):
         assert online is not None and lags, 'no online analysis of a sine window'
         for p in procs[:0:-1]:          # setpoint, controller, then sim (prints its count)
             assert p.stop() == 0, p.log()
-        match = re.search(r'sim_node: published (\d+) joint_states', sim.log())
+        match = re.search(r'sim_node: published (\d+) joint_states, stamps (\S+)\.\.(\S+)',
+                          sim.log())
         assert match, sim.log()
         published = int(match.group(1))
+        first_ns, last_ns = (text_to_ns(match.group(i)) for i in (2, 3))
         assert ana.stop() == 0, ana.log()
     finally:
         for p in procs:
             p.stop()
         probe.close()
     assert published >= DURATION_S * RATE_HZ
+    period_ns = 10**9 // RATE_HZ
+    # every state k in 0..K was published (catch-up bursts included), stamp t0 + k/rate
+    assert published == (last_ns - first_ns) // period_ns + 1, (published, first_ns, last_ns)
     typestore = get_typestore(Stores.ROS2_JAZZY)
     count, stamps, sp_rows, js_rows = 0, [], [], []
     with Reader(bag) as reader:
@@ -111,12 +120,18 @@ def test_live_loop_recorded_without_loss(tmp_path):
             js_rows.append((ns, msg.position[names.index('input_joint')],
                             msg.position[names.index('output_joint')]))
             count += 1
-    if count != published:
-        st = np.sort(np.array(stamps, dtype=np.int64))
+    st = np.sort(np.array(stamps, dtype=np.int64))
+    # Nothing lost from the first state the recorder got to the last the sim published
+    # (the tail acknowledged before sim_node exits); what came before is discovery:
+    # bounded, and reported when the test fails.
+    owed = (last_ns - st[0]) // period_ns + 1
+    if count != owed or st[-1] != last_ns or st[0] - first_ns > 10 * 10**9:
         gaps = [(int(a), int(b - a)) for a, b in zip(st, st[1:]) if b - a > 1_500_000]
-        pytest.fail(f'bag {count} != published {published}; bag stamps {st[0]}..{st[-1]}, '
-                    f'gaps > 1.5 ms (stamp, ns): {gaps[:10]}\nsim log tail: '
-                    f'{sim.log()[-600:]}\nanalyzer log tail: {ana.log()[-600:]}')
+        pytest.fail(f'bag {count} states, owed {owed} (published {published}, stamps '
+                    f'{first_ns}..{last_ns}); bag stamps {st[0]}..{st[-1]}, first '
+                    f'{(st[0] - first_ns) * 1e-9:.3f} s after the sim\'s first; gaps > 1.5 ms '
+                    f'(stamp, ns): {gaps[:10]}\nsim log tail: {sim.log()[-600:]}'
+                    f'\nanalyzer log tail: {ana.log()[-600:]}')
     assert len(set(stamps)) == count            # no duplicates from re-subscribing
     # The online window cut from the bag by its stamps and fitted offline.  sine_figures
     # ends a window at the stream that ends first, so the stream holding the end stamp is

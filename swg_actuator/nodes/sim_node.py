@@ -43,6 +43,7 @@ from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
 from swg_actuator.nodes.sim_plants import COMMAND_QOS, GearPlant, RobotPlant
 from swg_actuator.schema import ParameterError, Schema
+from swg_actuator.stamps import ns_to_text
 
 __all__ = ['SimNode', 'main']
 
@@ -154,7 +155,9 @@ class SimNode(Node):
             self._thread.stop()
         # Reliable readers (a recorder) may still be catching up: give them the tail.
         acked = self.plant.state_pub.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT_S))
-        print(f'sim_node: published {self.loop.published} joint_states'
+        loop = self.loop
+        print(f'sim_node: published {loop.published} joint_states, stamps '
+              f'{ns_to_text(loop.clock.state_ns(0))}..{ns_to_text(loop.clock.state_ns(loop.k))}'
               + ('' if acked else f' (not all acknowledged by the readers within '
                                   f'{_ACK_TIMEOUT_S:g} s: the newest may be lost to them)'),
               flush=True)

@@ -26,10 +26,9 @@ level go into the ``sim_node: gear`` diagnostic (:meth:`GearPlant.gear_level`). 
 ``~/reset``: the single gear gets motor torque 0, the robot's drives all hold (torque and
 velocity commands 0, positions held) and new commands are ignored.
 
-The robot topics are volatile (as joint_state_broadcaster's), so ``ros2 topic echo
---once`` prints the current state, and deep enough that a reliable recorder that
-stalls for a moment loses nothing; the single-gear state topics keep 5 s of history
-for a recorder that joins late (transient local).
+The state topics of both layouts are volatile (as joint_state_broadcaster's), so
+``ros2 topic echo --once`` prints the current state, and deep enough that a reliable
+recorder that stalls for a moment loses nothing (:data:`STATE_QOS`).
 """
 
 import math
@@ -37,7 +36,7 @@ import math
 import numpy as np
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from swg_actuator.model.ratings import RatingBank, RatingMonitor, ratings_from_values
@@ -48,22 +47,21 @@ from swg_actuator.nodes.polling import PolledSubscription, SubscriberCheck
 from swg_actuator.nodes.raw_message import joint_state_message, JointStateLayout, RawMessage
 from swg_actuator.robot.commands import CommandRouter
 
-__all__ = ['GearPlant', 'RobotPlant', 'COMMAND_QOS', 'ROBOT_STATE_QOS', 'SIDES']
+__all__ = ['GearPlant', 'RobotPlant', 'COMMAND_QOS', 'STATE_QOS', 'SIDES']
 
 SIDES = {-1: 'negative flank', 0: 'in backlash gap', 1: 'positive flank'}
 #: Commands: reliable, 100 deep (0.1 s at 1 kHz): Python readers on a loaded machine
 #: stall for 10–25 ms now and then (measured), and lockstep cannot afford a loss.
 COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
-#: Single-gear state topics keep 5 s for late joiners (transient local): a recorder
-#: that discovers sim_node a moment after it started still gets every state.
-GEAR_STATE_QOS = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: Robot state topics: volatile, like joint_state_broadcaster's (a late subscriber, e.g.
-#: ``ros2 topic echo --once``, gets the current state, no history), reliable, and 1000
-#: deep (1 s at 1 kHz) rather than its 10: a reliable writer drops samples a reader has
-#: not acknowledged once they leave its history, and a recorder on a loaded machine
-#: stalls for tens of milliseconds.  Keep-last never blocks the writer.
-ROBOT_STATE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+#: State topics (both layouts): volatile, like joint_state_broadcaster's (a late
+#: subscriber, e.g. ``ros2 topic echo --once``, gets the current state, no history),
+#: reliable, and 1000 deep (1 s at 1 kHz) rather than its 10: a reliable writer drops
+#: samples a reader has not acknowledged once they leave its history, and a recorder on
+#: a loaded machine stalls for tens of milliseconds.  Keep-last never blocks the writer.
+#: Not transient-local: with 5 s of history on four topics, every recorder that joined
+#: got a 20 000-message burst, and in a 1-hour soak whose recorder was killed every
+#: 30 s, 54 of 120 restarted recorders never received those topics at all (docs/analysis.md).
+STATE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class GearPlant:
@@ -79,11 +77,11 @@ class GearPlant:
         output_joint = runtime['output_joint']
         self.configure(runtime)
         self.command = 0.0
-        self.state_pub = node.create_publisher(JointState, 'joint_states', GEAR_STATE_QOS)
-        self.gear_pub = node.create_publisher(WrenchStamped, 'gear_torque', GEAR_STATE_QOS)
-        self.motor_pub = node.create_publisher(WrenchStamped, 'motor_torque', GEAR_STATE_QOS)
+        self.state_pub = node.create_publisher(JointState, 'joint_states', STATE_QOS)
+        self.gear_pub = node.create_publisher(WrenchStamped, 'gear_torque', STATE_QOS)
+        self.motor_pub = node.create_publisher(WrenchStamped, 'motor_torque', STATE_QOS)
         self.defl_pub = node.create_publisher(Vector3Stamped, 'gear_deflection',
-                                              GEAR_STATE_QOS)
+                                              STATE_QOS)
         self.commands = PolledSubscription(node, JointState, 'joint_commands', COMMAND_QOS,
                                            decode=JointStateLayout())
 
@@ -224,9 +222,9 @@ class RobotPlant:
         self.topics = (states_topic, commands_topic)
         self.router = CommandRouter(spec, {})
         self.configure(runtime)
-        self.state_pub = node.create_publisher(JointState, states_topic, ROBOT_STATE_QOS)
+        self.state_pub = node.create_publisher(JointState, states_topic, STATE_QOS)
         self.motor_pub = node.create_publisher(JointState, runtime['motor_states_topic'],
-                                               ROBOT_STATE_QOS)
+                                               STATE_QOS)
         # Motor-side states are for whoever asks (a recorder, a plot): written only while
         # somebody subscribes (volatile: no history is owed), rechecked every 0.1 s.
         self._motors_listened = SubscriberCheck(self.motor_pub, every=0.1 * runtime['rate'])
