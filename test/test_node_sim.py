@@ -133,6 +133,25 @@ def test_bad_commands_are_rejected_and_counted(probe, sim):
     assert all(s[4][0] == 0.0 for s in states)   # never integrated: torque stays 0
 
 
+def test_torque_topics_reach_a_late_subscriber_and_match_the_states(probe, sim):
+    """gear_torque, written only while subscribed, starts for a subscriber that comes late.
+
+    Its T_g at each stamp is joint_states' effort of output_joint at the same stamp.
+    """
+    states = _states(probe)
+    gear = probe.collect(WrenchStamped, '/gear_torque', lambda m: (
+        stamp_ns(m.header.stamp), m.header.frame_id, m.wrench.torque.z))
+    probe.spin_until(lambda: len(gear) >= 200, 15.0, '200 gear_torque messages')
+    probe.spin_until(lambda: states and states[-1][0] >= gear[199][0], 10.0,
+                     'the joint_states of the same stamps')
+    by_stamp = {s[0]: s[4][1] for s in states}
+    paired = [(tg, by_stamp[t]) for t, _, tg in gear[:200] if t in by_stamp]
+    assert len(paired) >= 190, len(paired)      # the two subscriptions matched apart
+    assert all(a == b for a, b in paired)
+    assert {f for _, f, _ in gear} == {'output_joint'}
+    assert sim.alive()
+
+
 def test_open_loop_torque_then_reset(probe, sim):
     pub = probe.node.create_publisher(JointState, '/joint_commands', 10)
     states = _states(probe)
@@ -143,9 +162,11 @@ def test_open_loop_torque_then_reset(probe, sim):
         JointState(name=['input_joint'], effort=[0.5])))
     probe.spin_until(lambda: states and states[-1][2][1] > 1e-3, 10.0,
                      'output moving under 0.5 N·m')
-    assert 0.5 in torques
     # Driven forward the teeth reach the positive flank: Δ beyond half the backlash
-    # (the lightly damped mesh mode may rattle across the gap meanwhile).
+    # (the lightly damped mesh mode may rattle across the gap meanwhile).  The torque
+    # and deflection topics start up to 0.1 s after they matched (SubscriberCheck).
+    probe.spin_until(lambda: 0.5 in torques and any(d[2] == 1.0 for d in defl), 10.0,
+                     'motor torque 0.5 N·m and the positive flank')
     on_flank = [d for d in defl if d[2] == 1.0]
     assert on_flank and max(d[0] for d in on_flank) > 4 * ARCMIN
     assert all(d[1] > 0.0 for d in on_flank)

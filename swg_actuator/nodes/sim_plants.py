@@ -82,6 +82,11 @@ class GearPlant:
         self.motor_pub = node.create_publisher(WrenchStamped, 'motor_torque', STATE_QOS)
         self.defl_pub = node.create_publisher(Vector3Stamped, 'gear_deflection',
                                               STATE_QOS)
+        # The torque and deflection topics are for whoever asks (a recorder, a plot), as
+        # the robot's motor_states: written only while subscribed (SubscriberCheck).
+        every = 0.1 * runtime['rate']
+        self._listened = tuple(SubscriberCheck(p, every=every)
+                               for p in (self.gear_pub, self.motor_pub, self.defl_pub))
         self.commands = PolledSubscription(node, JointState, 'joint_commands', COMMAND_QOS,
                                            decode=JointStateLayout())
 
@@ -154,11 +159,15 @@ class GearPlant:
                                                 tm, tg))
         if not full:
             return
-        self.gear_pub.publish(self.gear_raw.pack(sec, nsec, tg))
-        self.motor_pub.publish(self.motor_raw.pack(sec, nsec, tm))
-        _, de, side = sim.deflection()
-        self.defl_pub.publish(self.defl_raw.pack(sec, nsec, theta_m / sim.ratio - theta_o,
-                                                 de, float(side)))
+        gear, motor, defl = self._listened
+        if gear():
+            self.gear_pub.publish(self.gear_raw.pack(sec, nsec, tg))
+        if motor():
+            self.motor_pub.publish(self.motor_raw.pack(sec, nsec, tm))
+        if defl():
+            _, de, side = sim.deflection()
+            self.defl_pub.publish(self.defl_raw.pack(sec, nsec, theta_m / sim.ratio - theta_o,
+                                                     de, float(side)))
 
     def stats(self):
         """Return (substeps, located events, unlocated events) so far."""
