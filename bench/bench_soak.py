@@ -54,7 +54,8 @@ sys.path.insert(0, str(ROOT))
 from swg_actuator.bag.reader import BagReader  # noqa: E402
 from swg_actuator.bag.recording import header_stamp_ns  # noqa: E402
 from swg_actuator.bag.recover import main as recover  # noqa: E402
-from swg_actuator.nodes.recorder_loop import reader_queue_profile, RecorderLoop  # noqa: E402
+from swg_actuator.nodes.fastdds import configure_fastdds  # noqa: E402
+from swg_actuator.nodes.recorder_loop import RecorderLoop  # noqa: E402
 
 __all__ = ['main', 'run', 'stall_figures']
 
@@ -256,7 +257,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     out = Path(out_dir or tempfile.mkdtemp(prefix='swg_soak_'))
     out.mkdir(parents=True, exist_ok=True)
     log = open(out / 'nodes.log', 'ab')
-    reader_queue_profile()                  # the probe's queue too: 10 s, not 5000 samples
+    configure_fastdds(reader_queues=True)   # the probe as the recorder: UDP, 10 s queues
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node('soak_probe', context=ctx)

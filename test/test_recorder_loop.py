@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 from swg_actuator.bag.qos import MAX_QUEUE, RECORD_DEPTH
-from swg_actuator.nodes.recorder_loop import reader_queue_profile
+from swg_actuator.nodes.fastdds import configure_fastdds
 
 from ros_harness import child_env
 
@@ -55,23 +55,24 @@ def _queued(env, depth, n):
 
 def test_reader_queue_profile_lets_a_reader_hold_more_than_5000_samples(tmp_path):
     # Fast DDS's default max_samples (5000) caps any reader, whatever depth rclpy asks
-    # for: a recorder joining sim_node gets 5000 states of history and has no room left
+    # for: a recorder that received 5000 states of a publisher's history has no room left
     env = child_env()
     env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
     env['XDG_CACHE_HOME'] = str(tmp_path)
-    assert reader_queue_profile(env) is not None
+    assert configure_fastdds(env, reader_queues=True).path is not None
     n = RECORD_DEPTH + 2000
     assert _queued(env, RECORD_DEPTH + 5000, n) == n
 
 
 def test_profile_respects_a_users_own_profile_and_other_middlewares(tmp_path):
     env = {'FASTRTPS_DEFAULT_PROFILES_FILE': '/mine.xml', 'HOME': str(tmp_path)}
-    assert reader_queue_profile(env) is None and env['FASTRTPS_DEFAULT_PROFILES_FILE'] == \
-        '/mine.xml'
+    assert configure_fastdds(env, reader_queues=True).path is None
+    assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == '/mine.xml'
     env = {'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp', 'HOME': str(tmp_path)}
-    assert reader_queue_profile(env) is None and 'FASTRTPS_DEFAULT_PROFILES_FILE' not in env
+    assert configure_fastdds(env, reader_queues=True).path is None
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in env
     env = {'XDG_CACHE_HOME': str(tmp_path)}
-    path = reader_queue_profile(env)
+    path = configure_fastdds(env, reader_queues=True).path
     assert env['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(path)
     assert f'<max_samples>{MAX_QUEUE}</max_samples>' in path.read_text()
     assert oct(os.stat(path.parent).st_mode & 0o777) == '0o700'

@@ -24,7 +24,7 @@ INFINITE_NS = 9223372036_854775807
 RECORD_DEPTH = 10000
 #: Deepest recording queue requested (messages); the middleware's reader resource limits
 #: must allow it (Fast DDS caps a reader at 5000 samples unless configured otherwise,
-#: see :func:`swg_actuator.nodes.recorder_loop.reader_queue_profile`).
+#: see :func:`swg_actuator.nodes.fastdds.configure_fastdds`).
 MAX_QUEUE = 50000
 
 _RELIABILITY = ('reliable', 'best_effort')

@@ -31,8 +31,7 @@ from swg_actuator.nodes.analyzer_support import (analysis_status, JointFeed, Par
                                                  PERIODIC_TOPICS, recorder_status,
                                                  resubscribe_silent, SilenceWatch)
 from swg_actuator.nodes.node_parameters import ANALYZER_NODE_SCHEMA
-from swg_actuator.nodes.recorder_loop import (decoder_for, offers, reader_queue_profile,
-                                              RecorderLoop)
+from swg_actuator.nodes.recorder_loop import decoder_for, offers, RecorderLoop
 from swg_actuator.nodes.ros_params import SchemaParameters
 from swg_actuator.nodes.runtime import run_node
 from swg_actuator.schema import ParameterError
@@ -241,8 +240,8 @@ class AnalyzerNode(Node):
 
 def main(args=None):
     """Run analyzer_node until SIGINT/SIGTERM, then close the bag completely."""
-    reader_queue_profile()        # before rclpy starts: recording queues beyond 5000
-    return run_node(AnalyzerNode, 'analyzer_node', args, own_signals=True)
+    return run_node(AnalyzerNode, 'analyzer_node', args, own_signals=True,
+                    reader_queues=True)     # recording queues beyond 5000 samples
 
 
 if __name__ == '__main__':

@@ -11,15 +11,13 @@ QoS follows the publishers (:func:`swg_actuator.bag.qos.adapt_request_to_offers`
 The subscription queues are the recorder's only buffer: a reliable keep_last reader
 acknowledges a sample when it enters the queue, and a sample arriving at a full queue
 evicts the oldest unread one without a word.  Fast DDS limits a reader to 5000 samples
-(its default ``max_samples``) whatever the depth asked for, which is exactly the 5 s
-history sim_node replays to a recorder that joins; :func:`reader_queue_profile` lifts
-that limit for the process before rclpy starts.
+(its default ``max_samples``) whatever the depth asked for;
+:func:`swg_actuator.nodes.fastdds.configure_fastdds` lifts that limit for the
+recorder's process before rclpy starts.
 """
 
 from contextlib import ExitStack
 import importlib
-import os
-from pathlib import Path
 import threading
 import time
 
@@ -28,12 +26,12 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 
-from swg_actuator.bag.qos import adapt_request_to_offers, MAX_QUEUE, QosProfile as Offer
+from swg_actuator.bag.qos import adapt_request_to_offers, QosProfile as Offer
 from swg_actuator.nodes.polling import NeverScheduled
 from swg_actuator.nodes.raw_message import JointStateLayout, strict_joint_state
 
-__all__ = ['RecorderLoop', 'offers', 'decoder_for', 'message_class', 'reader_queue_profile',
-           'fixed_layout_check', 'FIXED_LAYOUT_DOUBLES']
+__all__ = ['RecorderLoop', 'offers', 'decoder_for', 'message_class', 'fixed_layout_check',
+           'FIXED_LAYOUT_DOUBLES']
 
 # Messages taken from one subscription per wake-up, so that one busy topic (a
 # 5000-deep history replay) cannot hold the others back for long.
@@ -43,65 +41,6 @@ _BATCH = 500
 # apart) the thread spent most of its time on that.  The queues hold 10 s, so 2 ms of
 # collecting costs nothing but bounds the rounds to 500/s, each taking a dozen messages.
 _COALESCE_S = 0.002
-
-
-_PROFILE_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'       # Fast DDS 2.x (Jazzy)
-_PROFILE_XML = """<?xml version="1.0" encoding="UTF-8"?>
-<!-- swg_actuator recorder: reader queues as deep as the subscription asks, up to
-     {limit} samples (Fast DDS's default max_samples of 5000 would cap them) -->
-<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
-  <data_reader profile_name="swg_recorder_reader" is_default_profile="true">
-    <topic>
-      <resourceLimitsQos>
-        <max_samples>{limit}</max_samples>
-        <max_instances>10</max_instances>
-        <max_samples_per_instance>{limit}</max_samples_per_instance>
-        <allocated_samples>100</allocated_samples>
-      </resourceLimitsQos>
-    </topic>
-  </data_reader>
-</profiles>
-"""
-
-
-def reader_queue_profile(env=None, cache_dir=None):
-    """Let this process's Fast DDS readers queue up to MAX_QUEUE samples; return the file.
-
-    Writes a default data-reader profile (``resourceLimitsQos`` ``max_samples`` =
-    ``max_samples_per_instance`` = :data:`~swg_actuator.bag.qos.MAX_QUEUE`) into a
-    private per-user directory and points ``FASTRTPS_DEFAULT_PROFILES_FILE`` at it.
-    Call it before ``rclpy.init``.  Memory is taken only as samples queue up
-    (``allocated_samples`` 100).  Nothing is changed (None returned) when the user
-    set a profiles file already, when another RMW than Fast DDS is selected, or when
-    the directory cannot be written (the queue then stays at 5000: a recorder that
-    falls more than 5 s behind a 1 kHz topic loses samples, counted as stamp gaps).
-
-    Parameters
-    ----------
-    env : dict, optional
-        Environment to update (default ``os.environ``).
-    cache_dir : str or Path, optional
-        Where to write the profile (default ``$XDG_CACHE_HOME/swg_actuator`` or
-        ``~/.cache/swg_actuator``).
-    """
-    env = os.environ if env is None else env
-    rmw = env.get('RMW_IMPLEMENTATION', '') or 'rmw_fastrtps_cpp'
-    if env.get(_PROFILE_ENV) or not rmw.startswith('rmw_fastrtps'):
-        return None
-    base = Path(cache_dir or Path(env.get('XDG_CACHE_HOME') or Path.home() / '.cache')
-                / 'swg_actuator')
-    path = base / f'fastdds_recorder_{MAX_QUEUE}.xml'
-    text = _PROFILE_XML.format(limit=MAX_QUEUE)
-    try:
-        base.mkdir(mode=0o700, parents=True, exist_ok=True)
-        if not path.is_file() or path.read_text() != text:
-            tmp = base / f'.{path.name}.{os.getpid()}'
-            tmp.write_text(text)
-            os.replace(tmp, path)
-    except OSError:
-        return None
-    env[_PROFILE_ENV] = str(path)
-    return path
 
 
 def message_class(type_name):

@@ -19,6 +19,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
+from swg_actuator.nodes.fastdds import configure_fastdds
 from swg_actuator.nodes.loop_thread import describe_error, loop_failures
 from swg_actuator.nodes.ros_params import warn_unknown_overrides
 from swg_actuator.schema import ParameterError
@@ -133,7 +134,8 @@ def _one_line(exc) -> str:
     return text.replace('failed to initialize rcl: ', '').strip()
 
 
-def run_node(factory, name, args=None, own_signals=False, schemas=None) -> int:
+def run_node(factory, name, args=None, own_signals=False, schemas=None,
+             reader_queues=False) -> int:
     """Init rclpy, build the node, spin until SIGINT/SIGTERM, clean up; return the exit code.
 
     The ``main()`` of every loop node (as in the ROS 2 demos).  The node's optional
@@ -150,6 +152,11 @@ def run_node(factory, name, args=None, own_signals=False, schemas=None) -> int:
     * 1 when a loop thread died (:class:`~swg_actuator.nodes.loop_thread.LoopThread`
       shuts the context down) or a callback raised.
 
+    Before rclpy starts, the process's Fast DDS profile is written
+    (:func:`~swg_actuator.nodes.fastdds.configure_fastdds`: no shared-memory transport,
+    and with ``reader_queues`` reader queues beyond 5000 samples); the node logs what
+    was done at start-up (debug level).
+
     With ``own_signals`` SIGINT/SIGTERM raise KeyboardInterrupt instead of rclpy
     shutting the context down from its handler, so the publishers are still valid in
     ``stop()`` (sim_node waits there for readers to acknowledge its last states).
@@ -163,6 +170,7 @@ def run_node(factory, name, args=None, own_signals=False, schemas=None) -> int:
         print(f'{name}: refused start-up arguments: --params-file {missing!r}: no such file',
               file=sys.stderr, flush=True)
         return 2
+    fastdds = configure_fastdds(reader_queues=reader_queues)
     try:
         if own_signals:
             signal.signal(signal.SIGINT, _interrupt)
@@ -189,6 +197,8 @@ def run_node(factory, name, args=None, own_signals=False, schemas=None) -> int:
         # whose __del__ prints a traceback.
         executor = make_executor()
         node = factory()
+        node.get_logger().debug(f'Fast DDS: {fastdds.note}'
+                                + (f' ({fastdds.path})' if fastdds.path else ''))
         warn_unknown_overrides(node)
         if hasattr(node, 'start'):
             node.start()

@@ -1,0 +1,188 @@
+"""Fast DDS settings of this package's node processes, made before rclpy starts.
+
+Two settings, written as one default profiles file (``FASTRTPS_DEFAULT_PROFILES_FILE``)
+in a private per-user directory:
+
+* **No shared-memory transport** (every node).  A process killed while it holds a
+  Fast DDS shared-memory port's interprocess mutex leaves that mutex locked: every
+  writer that next pushes to the port blocks for good in
+  ``SharedMemManager::Port::regenerate_port`` (seen in a soak with a recorder
+  SIGKILLed every 30 s: setpoint_node's loop thread and its parameter service both
+  stuck there, SIGINT ignored; Fast DDS 2.14.5, rmw_fastrtps_cpp 8.4.3; upstream
+  eProsima/Fast-DDS#5469, #2811).  Over UDP a dead peer's port just refuses the
+  datagram.  The cost was measured equal: a JointState write to one reader in another
+  process ≈ 61 µs over either transport (docs/ros_interface.md).
+  With ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps adds the shared-memory
+  transport itself, whatever the profile says; there the process takes the range
+  ``SYSTEM_DEFAULT`` and the profile does what rmw_fastrtps does for LOCALHOST
+  (``rmw_fastrtps_shared_cpp/src/participant.cpp``: no multicast, a unicast
+  metatraffic locator, initial peers 127.0.0.1 and ``ROS_STATIC_PEERS``, UDPv4 with
+  ``maxInitialPeersRange`` 32), less the shared memory.
+* **Deep reader queues** (the recorder).  A reliable keep_last reader acknowledges a
+  sample when it enters its queue, and Fast DDS caps a reader at 5000 samples
+  (``max_samples``) whatever depth rclpy asks for: a recorder that falls 5 s behind
+  a 1 kHz topic would lose samples.  ``max_samples`` goes up to
+  :data:`~swg_actuator.bag.qos.MAX_QUEUE`; memory is taken only as samples queue up
+  (``allocated_samples`` 100).
+
+Nothing is changed when another RMW is selected, when the user set a profiles file,
+or when the directory cannot be written; the transports are left alone when the user
+chose them (``FASTDDS_BUILTIN_TRANSPORTS``), configures discovery in the middleware
+(``SYSTEM_DEFAULT``), turned discovery off, uses the deprecated
+``ROS_LOCALHOST_ONLY=1``, or sets ``SWG_FASTDDS_SHM=1`` (keep shared memory).
+"""
+
+import hashlib
+import os
+from pathlib import Path
+from typing import NamedTuple, Optional
+from xml.sax.saxutils import escape
+
+from swg_actuator.bag.qos import MAX_QUEUE
+
+__all__ = ['FastDdsSetup', 'configure_fastdds', 'PROFILE_ENV', 'KEEP_SHM_ENV']
+
+#: Fast DDS 2.x (Jazzy) default profiles file.
+PROFILE_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+#: Set to 1 to keep Fast DDS's shared-memory transport in this package's nodes.
+KEEP_SHM_ENV = 'SWG_FASTDDS_SHM'
+_RANGE_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+#: The range as the user set it, kept when this module changed it, so that a child
+#: process (which inherits the changed environment) starts from the user's settings.
+_USER_RANGE_ENV = 'SWG_USER_DISCOVERY_RANGE'
+_HEADER = '<!-- swg_actuator node profile (swg_actuator/nodes/fastdds.py) -->'
+
+_READER = """  <data_reader profile_name="swg_recorder_reader" is_default_profile="true">
+    <topic>
+      <resourceLimitsQos>
+        <max_samples>{limit}</max_samples>
+        <max_instances>10</max_instances>
+        <max_samples_per_instance>{limit}</max_samples_per_instance>
+        <allocated_samples>100</allocated_samples>
+      </resourceLimitsQos>
+    </topic>
+  </data_reader>
+"""
+
+_TRANSPORT = """  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>swg_udpv4</transport_id>
+      <type>UDPv4</type>{peers_range}
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="swg_participant" is_default_profile="true">
+    <rtps>{builtin}
+      <userTransports><transport_id>swg_udpv4</transport_id></userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+"""
+
+_LOCALHOST_BUILTIN = """
+      <builtin>
+        <metatrafficUnicastLocatorList>
+          <locator><udpv4><address>0.0.0.0</address><port>0</port></udpv4></locator>
+        </metatrafficUnicastLocatorList>
+        <initialPeersList>
+{peers}
+        </initialPeersList>
+      </builtin>"""
+
+
+class FastDdsSetup(NamedTuple):
+    """What :func:`configure_fastdds` did: the profiles file (or None) and why."""
+
+    path: Optional[Path]
+    shared_memory: bool
+    note: str
+
+
+def _transport_section(env):
+    """Return (XML or '', range to set or None, note) for the transports."""
+    if env.get(KEEP_SHM_ENV, '') == '1':
+        return '', None, f'shared memory kept ({KEEP_SHM_ENV}=1)'
+    if env.get('FASTDDS_BUILTIN_TRANSPORTS'):
+        return '', None, 'transports as FASTDDS_BUILTIN_TRANSPORTS chose'
+    if env.get('ROS_LOCALHOST_ONLY', '') == '1':
+        return '', None, 'shared memory kept (ROS_LOCALHOST_ONLY=1 makes rmw add it)'
+    rng = env.get(_RANGE_ENV, '').strip().upper()
+    if rng in ('OFF', 'SYSTEM_DEFAULT'):
+        return '', None, f'transports left to the middleware ({_RANGE_ENV}={rng})'
+    if rng == 'LOCALHOST':
+        peers = ['127.0.0.1'] + [p.strip() for p in env.get('ROS_STATIC_PEERS', '').split(';')
+                                 if p.strip()]
+        lines = '\n'.join(f'          <locator><udpv4><address>{escape(p)}</address></udpv4>'
+                          f'</locator>' for p in peers)
+        xml = _TRANSPORT.format(
+            peers_range='\n      <maxInitialPeersRange>32</maxInitialPeersRange>',
+            builtin=_LOCALHOST_BUILTIN.format(peers=lines))
+        return xml, 'SYSTEM_DEFAULT', 'UDPv4 only; LOCALHOST discovery set in the profile'
+    return _TRANSPORT.format(peers_range='', builtin=''), None, 'UDPv4 only'
+
+
+def _forget_inherited(env):
+    """Undo what a parent process's :func:`configure_fastdds` left in ``env``."""
+    path = env.get(PROFILE_ENV, '')
+    try:
+        ours = bool(path) and _HEADER in Path(path).read_text()[:300]
+    except OSError:
+        ours = False
+    if ours:
+        del env[PROFILE_ENV]
+        if _USER_RANGE_ENV in env:
+            env[_RANGE_ENV] = env.pop(_USER_RANGE_ENV)
+
+
+def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsSetup:
+    """Write this process's Fast DDS profile and point the environment at it.
+
+    Call before ``rclpy.init`` (module docstring: what and why).
+
+    Parameters
+    ----------
+    env : dict, optional
+        Environment to read and update (default ``os.environ``).
+    reader_queues : bool
+        Also let readers queue up to :data:`~swg_actuator.bag.qos.MAX_QUEUE` samples
+        (analyzer_node's recorder).
+    cache_dir : str or Path, optional
+        Where to write the file (default ``$XDG_CACHE_HOME/swg_actuator`` or
+        ``~/.cache/swg_actuator``, created mode 0700).
+
+    Returns
+    -------
+    FastDdsSetup
+        ``path`` None when nothing was written (``note`` says why).
+    """
+    env = os.environ if env is None else env
+    rmw = env.get('RMW_IMPLEMENTATION', '') or 'rmw_fastrtps_cpp'
+    if not rmw.startswith('rmw_fastrtps'):
+        return FastDdsSetup(None, False, f'RMW {rmw}: no Fast DDS profile')
+    _forget_inherited(env)
+    if env.get(PROFILE_ENV):
+        return FastDdsSetup(None, True, f'the user\'s {PROFILE_ENV} is used as it is')
+    transport, new_range, note = _transport_section(env)
+    body = transport + (_READER.format(limit=MAX_QUEUE) if reader_queues else '')
+    if not body:
+        return FastDdsSetup(None, True, note)
+    text = ('<?xml version="1.0" encoding="UTF-8"?>\n'
+            f'{_HEADER}\n'
+            '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n'
+            f'{body}</profiles>\n')
+    base = Path(cache_dir or Path(env.get('XDG_CACHE_HOME') or Path.home() / '.cache')
+                / 'swg_actuator')
+    # Named by content: processes with different settings never share a file.
+    path = base / f'fastdds_{hashlib.sha256(text.encode()).hexdigest()[:16]}.xml'
+    try:
+        base.mkdir(mode=0o700, parents=True, exist_ok=True)
+        if not path.is_file() or path.read_text() != text:
+            tmp = base / f'.{path.name}.{os.getpid()}'
+            tmp.write_text(text)
+            os.replace(tmp, path)
+    except OSError as exc:
+        return FastDdsSetup(None, True, f'profile not written ({exc.strerror}): defaults')
+    env[PROFILE_ENV] = str(path)
+    if new_range is not None:
+        env[_USER_RANGE_ENV] = env.get(_RANGE_ENV, '')
+        env[_RANGE_ENV] = new_range
+    return FastDdsSetup(path, not transport, note)

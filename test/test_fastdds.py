@@ -1,0 +1,141 @@
+"""The nodes' Fast DDS profile: no shared-memory transport, and the user's settings kept.
+
+A process SIGKILLed while it holds a Fast DDS shared-memory port's mutex leaves every
+writer that next pushes to the port blocked for good (a soak: setpoint_node's loop
+thread stuck in ``SharedMemManager::Port::regenerate_port``, SIGINT ignored).  The
+unit tests check what :func:`configure_fastdds` writes for each environment; the
+process tests check, in ``/proc/<pid>/maps``, that a real node maps no Fast DDS
+shared-memory segment while a probe using rmw's defaults (shared memory on) still
+gets its messages, and that ``SWG_FASTDDS_SHM=1`` gives the segments back.
+"""
+
+import os
+from pathlib import Path
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import pytest
+from sensor_msgs.msg import JointState
+
+from swg_actuator.nodes.fastdds import configure_fastdds, KEEP_SHM_ENV, PROFILE_ENV
+
+from ros_harness import child_env, NodeProcess, Probe
+
+ROOT = Path(__file__).resolve().parents[1]
+NS = '{http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles}'
+
+
+def _rtps(path):
+    root = ET.parse(path).getroot()
+    part = root.find(f'{NS}participant')
+    return None if part is None else part.find(f'{NS}rtps')
+
+
+def test_localhost_range_is_emulated_in_the_profile_without_shared_memory(tmp_path):
+    env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'XDG_CACHE_HOME': str(tmp_path),
+           'ROS_STATIC_PEERS': '192.168.0.7; robot.local'}
+    setup = configure_fastdds(env)
+    assert setup.path is not None and not setup.shared_memory
+    # rmw_fastrtps adds shared memory itself for LOCALHOST: the profile does LOCALHOST
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+    rtps = _rtps(setup.path)
+    assert rtps.find(f'{NS}useBuiltinTransports').text == 'false'
+    assert rtps.find(f'{NS}userTransports/{NS}transport_id').text == 'swg_udpv4'
+    peers = [a.text for a in rtps.find(f'{NS}builtin/{NS}initialPeersList').iter(f'{NS}address')]
+    assert peers == ['127.0.0.1', '192.168.0.7', 'robot.local']
+    desc = ET.parse(setup.path).getroot().find(f'{NS}transport_descriptors')
+    assert desc.find(f'.//{NS}type').text == 'UDPv4'
+    assert desc.find(f'.//{NS}maxInitialPeersRange').text == '32'
+
+
+def test_default_range_only_replaces_the_transports(tmp_path):
+    env = {'XDG_CACHE_HOME': str(tmp_path)}
+    setup = configure_fastdds(env)
+    rtps = _rtps(setup.path)
+    assert rtps.find(f'{NS}useBuiltinTransports').text == 'false'
+    assert rtps.find(f'{NS}builtin') is None          # discovery as rmw sets it
+    assert 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in env
+    assert ET.parse(setup.path).getroot().find(f'{NS}data_reader') is None
+
+
+@pytest.mark.parametrize('extra, kept', [
+    ({KEEP_SHM_ENV: '1'}, 'SWG_FASTDDS_SHM=1'),
+    ({'FASTDDS_BUILTIN_TRANSPORTS': 'SHM'}, 'FASTDDS_BUILTIN_TRANSPORTS'),
+    ({'ROS_LOCALHOST_ONLY': '1'}, 'ROS_LOCALHOST_ONLY'),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SYSTEM_DEFAULT'}, 'SYSTEM_DEFAULT'),
+    ({'ROS_AUTOMATIC_DISCOVERY_RANGE': 'OFF'}, 'OFF'),
+])
+def test_the_users_transport_choices_are_left_alone(tmp_path, extra, kept):
+    env = dict(extra, XDG_CACHE_HOME=str(tmp_path))
+    setup = configure_fastdds(env)
+    assert setup.path is None and setup.shared_memory and kept in setup.note
+    assert PROFILE_ENV not in env and env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == \
+        extra.get('ROS_AUTOMATIC_DISCOVERY_RANGE')
+    # the recorder still gets its deep queues, and nothing about transports
+    setup = configure_fastdds(dict(env), reader_queues=True)
+    root = ET.parse(setup.path).getroot()
+    assert root.find(f'{NS}data_reader') is not None and root.find(f'{NS}participant') is None
+
+
+def test_a_child_process_starts_from_the_users_settings_not_the_parents_profile(tmp_path):
+    parent = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'XDG_CACHE_HOME': str(tmp_path)}
+    configure_fastdds(parent)                       # no reader queues in the parent
+    child = dict(parent)                             # what a subprocess inherits
+    setup = configure_fastdds(child, reader_queues=True)
+    assert child['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SYSTEM_DEFAULT'
+    assert setup.path != Path(parent[PROFILE_ENV])
+    root = ET.parse(setup.path).getroot()
+    assert root.find(f'{NS}data_reader') is not None
+    assert root.find(f'{NS}participant/{NS}rtps/{NS}builtin/{NS}initialPeersList') is not None
+    # a profile that is not ours is the user's, whatever its name
+    mine = tmp_path / 'fastdds_mine.xml'
+    mine.write_text('<profiles/>')
+    user = {PROFILE_ENV: str(mine), 'XDG_CACHE_HOME': str(tmp_path)}
+    assert configure_fastdds(user).path is None and user[PROFILE_ENV] == str(mine)
+
+
+def _fastdds_segments(pid):
+    maps = Path(f'/proc/{pid}/maps').read_text()
+    return {line.split()[-1] for line in maps.splitlines() if '/dev/shm/fastrtps' in line}
+
+
+@pytest.mark.parametrize('keep_shm', [False, True])
+def test_a_node_maps_no_shared_memory_and_still_talks_to_an_rmw_default_peer(
+        tmp_path, keep_shm, monkeypatch):
+    if keep_shm:
+        monkeypatch.setenv(KEEP_SHM_ENV, '1')
+    probe = Probe(f'fastdds_probe_{int(keep_shm)}')     # rmw defaults: shared memory on
+    got = probe.collect(JointState, '/setpoint', lambda m: m.position[0])
+    node = NodeProcess('setpoint_node', ['-p', 'rate:=200.0', '-p', 'waveform:=sine'],
+                       log_dir=tmp_path)
+    try:
+        probe.spin_until(lambda: len(got) >= 50, 60.0, '50 setpoints from setpoint_node')
+        segments = _fastdds_segments(node.proc.pid)
+        assert (len(segments) > 0) == keep_shm, segments
+        assert _fastdds_segments(os.getpid()), 'the probe should use shared memory'
+    finally:
+        assert node.stop() == 0, node.log()
+        probe.close()
+
+
+def test_the_recorder_process_takes_both_settings(tmp_path):
+    """analyzer_node's main writes UDP-only transports and deep reader queues.
+
+    rclpy.init is replaced by a print of the profile path: what main set up before
+    rclpy would start is what is checked, without starting a node.
+    """
+    code = ('import os, sys\n'
+            'from swg_actuator.nodes import runtime\n'
+            'runtime.rclpy.init = lambda **kw: sys.exit(print(os.environ["'
+            + PROFILE_ENV + '"]))\n'
+            'from swg_actuator.nodes.analyzer_node import main\n'
+            'main([])\n')
+    env = dict(child_env(), XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=str(ROOT))
+    env.pop(PROFILE_ENV, None)
+    out = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True,
+                         text=True, timeout=120)
+    path = Path(out.stdout.strip().splitlines()[-1])
+    root = ET.parse(path).getroot()
+    assert root.find(f'{NS}data_reader') is not None
+    assert root.find(f'{NS}participant/{NS}rtps/{NS}useBuiltinTransports').text == 'false'
