@@ -10,8 +10,7 @@ in a private per-user directory:
   SIGKILLed every 30 s: setpoint_node's loop thread and its parameter service both
   stuck there, SIGINT ignored; Fast DDS 2.14.5, rmw_fastrtps_cpp 8.4.3; upstream
   eProsima/Fast-DDS#5469, #2811).  Over UDP a dead peer's port just refuses the
-  datagram.  The cost was measured equal: a JointState write to one reader in another
-  process ≈ 61 µs over either transport (docs/ros_interface.md).
+  datagram.  What UDP costs a writer: ``bench/bench_transport.py``.
   With ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` rmw_fastrtps adds the shared-memory
   transport itself, whatever the profile says; there the process takes the range
   ``SYSTEM_DEFAULT`` and the profile does what rmw_fastrtps does for LOCALHOST
