@@ -58,9 +58,8 @@ COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: reliable, and 1000 deep (1 s at 1 kHz) rather than its 10: a reliable writer drops
 #: samples a reader has not acknowledged once they leave its history, and a recorder on
 #: a loaded machine stalls for tens of milliseconds.  Keep-last never blocks the writer.
-#: Not transient-local: with 5 s of history on four topics, every recorder that joined
-#: got a 20 000-message burst, and in a 1-hour soak whose recorder was killed every
-#: 30 s, 54 of 120 restarted recorders never received those topics at all (docs/analysis.md).
+#: Not transient-local: with 5 s of history on four topics every recorder that joined
+#: got a 20 000-message burst, and fell seconds behind replaying it.
 STATE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
