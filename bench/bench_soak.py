@@ -22,6 +22,9 @@ Reports:
   recorder's own ``missing_in_gaps`` count from metadata.yaml (custom_data; for a
   killed analyzer ``recover`` takes the counts stored with the last chunk on disk)
   beside it;
+* writers that stopped: loop topics of the long-lived bag with fewer than 90 % of its
+  joint_states, killed bags with joint_states but none of another loop topic, and
+  nodes that did not exit within 10 s of the final SIGINT ("hung");
 * the sim's stalls, from the DDS source timestamps of its own joint_states (taken when
   sim_node's loop thread writes; a probe's receive times would add the probe's own
   scheduling): the period between consecutive writes.  The stall attributable to a
@@ -57,7 +60,7 @@ from swg_actuator.bag.recover import main as recover  # noqa: E402
 from swg_actuator.nodes.fastdds import configure_fastdds  # noqa: E402
 from swg_actuator.nodes.recorder_loop import RecorderLoop  # noqa: E402
 
-__all__ = ['main', 'run', 'stall_figures']
+__all__ = ['main', 'run', 'stall_figures', 'silent_topics', 'LOOP_TOPICS']
 
 _PAGE = os.sysconf('SC_PAGE_SIZE')
 _TICK = os.sysconf('SC_CLK_TCK')
@@ -133,6 +136,8 @@ def _bag_loss(bag, published, got=False):
     meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     custom = meta.get('custom_data') or {}
     rec = custom.get('recorder./joint_states.missing_in_gaps')
+    counts = {t['topic_metadata']['name']: int(t['message_count'])
+              for t in meta.get('topics_with_message_count') or []}
     if not stamps:
         # no state at all: every state the sim published while the bag was recorded
         # (its log-time span) is missing, not "nothing to compare"
@@ -141,7 +146,7 @@ def _bag_loss(bag, published, got=False):
         a, b = np.searchsorted(published, [t0, t1 + 1]) if meta['message_count'] else (0, 0)
         return {'bag': bag.name, 'files': len(r.files), 'states': 0, 'unique': 0,
                 'published_in_span': int(b - a), 'missing_in_bag': int(b - a),
-                'not_seen_by_probe': 0,
+                'not_seen_by_probe': 0, 'topic_counts': counts,
                 'recorder_missing': None if rec is None else int(rec),
                 'recorder_lost_total': custom.get('recorder.lost_total'),
                 'recorder_silent_s': custom.get('recorder./joint_states.silent_s')}
@@ -153,6 +158,7 @@ def _bag_loss(bag, published, got=False):
             'unique': int(len(st)), 'published_in_span': int(len(span)),
             'missing_in_bag': missing_in_bag,
             'not_seen_by_probe': int(len(st) - np.isin(st, span).sum()),
+            'topic_counts': counts,
             'recorder_missing': None if rec is None else int(rec),
             'recorder_lost_total': custom.get('recorder.lost_total'),
             'recorder_silent_s': custom.get('recorder./joint_states.silent_s')}
@@ -273,7 +279,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     rss = {n: [] for n in procs}
     rss['analyzer_killed'] = []
     cpu0 = {}
-    bags, killed, kills_ns, deaths = [], None, [], {}
+    bags, killed, kills_ns, deaths, exits = [], None, [], {}, {}
     try:
         end = time.monotonic() + 60.0
         while not probe.source_ns and time.monotonic() < end:
@@ -326,10 +332,13 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
         for n, p in procs.items():
             if not n.startswith('analyzer'):
                 p.send_signal(signal.SIGINT)
-        for p in procs.values():
+        for n, p in procs.items():
             try:
-                p.wait(10.0)
+                exits[n] = p.wait(10.0)
             except subprocess.TimeoutExpired:
+                # alive but deaf to SIGINT: a thread blocked for good (e.g. in a
+                # middleware call), a loop death that kept the process
+                exits[n] = 'hung'
                 p.kill()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
@@ -345,7 +354,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     long_curve = {int(t // 60): round(m, 1) for t, m in rss['analyzer_long']}
     return {'duration_s': duration, 'kill_every_s': kill_every, 'kills': len(kills_ns),
             'split_duration_s': split_duration, 'probe_states': len(probe.source_ns),
-            'loop_deaths': deaths, 'tracebacks': text.count('Traceback'),
+            'loop_deaths': deaths, 'exit_codes': exits, 'tracebacks': text.count('Traceback'),
             'sim_stalls': stalls,
             'memory_slope_mib_per_h': slopes,
             'analyzer_long_rss_mib_per_minute': long_curve,
@@ -356,11 +365,45 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             'out_dir': str(out)}
 
 
+#: The loop's 1 kHz topics, recorded by both analyzers (analyzer_node's default topics).
+LOOP_TOPICS = ('/joint_states', '/joint_commands', '/setpoint', '/gear_torque')
+
+
+def silent_topics(res):
+    """Return lines naming loop topics a bag lacks: a writer that stopped, or never came.
+
+    In the long-lived bag a 1 kHz topic with fewer than 90 % of joint_states' messages
+    stopped (or slowed) for a while; a killed bag holding joint_states but none of
+    another loop topic never got that writer's messages.
+    """
+    lines = []
+    long = (res.get('bag_long') or {}).get('topic_counts') or {}
+    ref = long.get('/joint_states', 0)
+    short = {t: long.get(t, 0) for t in LOOP_TOPICS if long.get(t, 0) < 0.9 * ref}
+    if short:
+        lines.append(f'analyzer_long: loop topics below 90 % of joint_states ({ref}): '
+                     + ', '.join(f'{t} {n}' for t, n in short.items()))
+    lacking = {}
+    for r in res.get('bags_killed') or []:
+        counts = r.get('topic_counts') or {}
+        if counts.get('/joint_states'):
+            for t in LOOP_TOPICS:
+                if not counts.get(t):
+                    lacking.setdefault(t, []).append(r['bag'])
+    for t, names in lacking.items():
+        lines.append(f'analyzer_killed: {len(names)} bags with joint_states and no {t} '
+                     f'(first {names[0]})')
+    return lines
+
+
 def summary(res):
     """Return the few lines a reader of the soak wants (totals over the killed bags)."""
     killed = res['bags_killed']
+    hung = [n for n, c in (res.get('exit_codes') or {}).items() if c == 'hung']
     lines = [f"soak {res['duration_s']:.0f} s, {res['kills']} kills: loop deaths "
-             f"{res['loop_deaths'] or 0}, tracebacks {res['tracebacks']}"]
+             f"{res['loop_deaths'] or 0}, hung on SIGINT {hung or 0}, tracebacks "
+             f"{res['tracebacks']}"]
+    lines += silent_topics(res)
     for label, rows in (('analyzer_long', [res['bag_long']] if res['bag_long'] else []),
                         ('analyzer_killed', killed)):
         miss = sum(r.get('missing_in_bag', 0) for r in rows)

@@ -8,7 +8,7 @@ import numpy as np
 from swg_actuator.bag.writer import BagWriter
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
-from bench_soak import _bag_loss, stall_figures  # noqa: E402
+from bench_soak import _bag_loss, silent_topics, stall_figures, summary  # noqa: E402
 
 MS = 1_000_000
 
@@ -47,3 +47,28 @@ def test_states_the_probe_missed_are_no_stall_of_the_sim():
     slipped = np.r_[0:3000, 3300:5000]
     figures = stall_figures(source[slipped], [], 2.0, 1.0, stamps[slipped])
     assert 300.0 < figures['worst_ms'] < 301.1 and figures['probe_gaps'] == 0
+
+
+def test_a_writer_that_stopped_and_a_node_deaf_to_sigint_are_named(tmp_path):
+    # a soak: setpoint_node's writer blocked for good after 6 minutes (the long bag held
+    # 340 813 setpoints beside 843 210 states, the restarted bags none) and the node did
+    # not exit on SIGINT; the summary said nothing of either
+    bag = tmp_path / 'k'
+    with BagWriter(bag) as w:
+        for t in ('/joint_states', '/joint_commands', '/setpoint', '/gear_torque'):
+            w.add_topic(t, 'sensor_msgs/msg/JointState')
+        for k in range(10):
+            w.write('/joint_states', bytes([0, 1, 0, 0]) + bytes(40), k * MS)
+    row = _bag_loss(bag, np.arange(10, dtype=np.int64) * MS)
+    assert row['topic_counts']['/joint_states'] == 10
+    res = {'duration_s': 600.0, 'kills': 20, 'loop_deaths': {}, 'tracebacks': 0,
+           'exit_codes': {'sim_node': 0, 'setpoint_node': 'hung'},
+           'bag_long': {'topic_counts': {'/joint_states': 843210, '/joint_commands': 798555,
+                                         '/setpoint': 340813, '/gear_torque': 808454}},
+           'bags_killed': [row], 'sim_stalls': None, 'memory_slope_mib_per_h': {},
+           'cpu_percent': {}}
+    lines = silent_topics(res)
+    assert lines[0] == ('analyzer_long: loop topics below 90 % of joint_states (843210): '
+                        '/setpoint 340813')
+    assert 'analyzer_killed: 1 bags with joint_states and no /joint_commands (first k)' in lines
+    assert "hung on SIGINT ['setpoint_node']" in summary(res)
