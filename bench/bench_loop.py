@@ -77,26 +77,31 @@ def run(duration=10.0, rate=1000.0, warmup=2.0):
                                                   'amplitude:=0.1'], env),
     }
 
-    def spin_until(pred, timeout):
+    def spin_until(pred, timeout, what):
         end = time.monotonic() + timeout
         while not pred():
             if time.monotonic() > end:
-                raise RuntimeError('timed out waiting for the loop to start')
+                raise SystemExit(f'bench_loop: no {what} within {timeout:g} s '
+                                 f'(probe got {len(states)} joint_states, {len(commands)} '
+                                 f'joint_commands, {len(setpoints)} setpoints)')
             ex.spin_once(timeout_sec=0.01)
     try:
-        spin_until(lambda: commands and setpoints, 30.0)
+        # commands answer states: the loop runs once they come; the probe's own
+        # joint_states are waited for too (once it got none in 30 s while the
+        # controller did)
+        spin_until(lambda: states and commands and setpoints, 30.0, 'loop start')
         t_end = time.monotonic() + warmup
-        spin_until(lambda: time.monotonic() > t_end, warmup + 1)
+        spin_until(lambda: time.monotonic() > t_end, warmup + 1, 'warm-up end')
         cpu0 = {n: _cpu_seconds(p.pid) for n, p in procs.items()}
         w0 = time.monotonic()
         first = len(states)
         s0 = states[-1][0]
         t_end = time.monotonic() + duration
-        spin_until(lambda: time.monotonic() > t_end, duration + 1)
+        spin_until(lambda: time.monotonic() > t_end, duration + 1, 'run end')
         wall = time.monotonic() - w0
         cpu = {n: (_cpu_seconds(p.pid) - cpu0[n]) / wall for n, p in procs.items()}
         s1 = s0 + int(duration * 0.9e9)
-        spin_until(lambda: states[-1][0] >= s1, 20.0)
+        spin_until(lambda: states[-1][0] >= s1, 20.0, 'last joint_states')
     finally:
         for p in procs.values():
             p.send_signal(signal.SIGINT)
