@@ -30,7 +30,11 @@ Reports:
   scheduling): the period between consecutive writes.  The stall attributable to a
   reader's death is the worst period in the ``--window`` s after each kill, compared
   with the worst period in a window of the same length in the middle of each cycle
-  (no kill, no start-up near it): machine noise shows in both.
+  (no kill, no start-up near it): machine noise shows in both.  The worst period and
+  the 99th percentile are taken over the soak's span (start-up and shutdown left out),
+  with the time the worst one ended; steps of the system clock against the monotonic
+  clock (> 1 ms, sampled every 20 ms) are listed, as the source timestamps follow the
+  system clock.
 
 Run: ``.venv/bin/python bench/bench_soak.py --duration 600``
 """
@@ -165,7 +169,7 @@ def _bag_loss(bag, published, got=False):
 
 
 def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=None,
-                  published_ns=None, period_ns=1_000_000):
+                  published_ns=None, period_ns=1_000_000, span_ns=None):
     """Return the sim's write periods around kills against windows without kills (ms).
 
     Parameters
@@ -187,14 +191,18 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
         Header stamps of the states known to be published (default: ``stamps_ns``).
     period_ns : int
         The sim's period (ns).
+    span_ns : (int, int), optional
+        System-time span of the soak: only periods ending inside it count (start-up and
+        shutdown are not the soak).
 
     Returns
     -------
     dict
-        ``worst_after_kill_ms`` and ``worst_baseline_ms`` (the worst period in the
+        ``worst_ms`` and ``worst_end_ns`` (the longest period and its end, source
+        clock); ``worst_after_kill_ms`` and ``worst_baseline_ms`` (the worst period in the
         ``window_s`` after each kill, and in the ``window_s`` starting half a kill period
         after it), per kill and overall; ``attributable_ms`` = max(0, worst after a kill
-        − worst baseline); ``worst_ms``; ``periods_over_5ms``; ``p99_ms``;
+        − worst baseline); ``periods_over_5ms``; ``p99_ms``;
         ``probe_gaps`` and ``probe_missed`` (stamps given).
     """
     src = np.asarray(source_ns, dtype=np.int64)
@@ -216,8 +224,11 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
         lost = inside > 0
         extra = {'probe_gaps': int(np.sum(lost)), 'probe_missed': int(np.sum(inside[lost]))}
         period, end = period[~lost], end[~lost]
-        if not len(period):
-            return extra
+    if span_ns is not None:
+        inside_span = (end >= span_ns[0]) & (end <= span_ns[1])
+        period, end = period[inside_span], end[inside_span]
+    if not len(period):
+        return extra
 
     def worst(t0_ns):
         a, b = np.searchsorted(end, [t0_ns, t0_ns + int(window_s * 1e9)])
@@ -228,7 +239,8 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
     base_f = [x for x in base if x == x]
     wa = max(after_f) if after_f else float('nan')
     wb = max(base_f) if base_f else float('nan')
-    return {'worst_ms': float(period.max()), 'p99_ms': float(np.percentile(period, 99)),
+    return {'worst_ms': float(period.max()), 'worst_end_ns': int(end[np.argmax(period)]),
+            'p99_ms': float(np.percentile(period, 99)),
             'periods_over_5ms': int(np.sum(period > 5.0)),
             'worst_after_kill_ms': wa, 'worst_baseline_ms': wb,
             'attributable_ms': max(0.0, wa - wb) if wa == wa and wb == wb else float('nan'),
@@ -279,12 +291,17 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     rss = {n: [] for n in procs}
     rss['analyzer_killed'] = []
     cpu0 = {}
-    bags, killed, kills_ns, deaths, exits = [], None, [], {}, {}
+    bags, killed, kills_ns, deaths, exits, clock_steps = [], None, [], {}, {}, []
+    wall_start_ns, wall_end_ns = time.time_ns(), None
     try:
         end = time.monotonic() + 60.0
         while not probe.source_ns and time.monotonic() < end:
             time.sleep(0.05)
         t_start = time.monotonic()
+        wall_start_ns = time.time_ns()
+        # The system clock against the monotonic one: source timestamps (the stall
+        # figure) follow the system clock, a step of it reads as a stall or a burst.
+        clock_offset = time.time_ns() - time.monotonic_ns()
         cpu0 = {n: (_cpu_s(p.pid), t_start) for n, p in procs.items()}
         next_kill, next_start, next_rss = t_start, t_start, t_start
         while time.monotonic() < t_start + duration:
@@ -306,6 +323,10 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
                 killed = None
                 next_start = now + restart_delay
                 next_kill = float('inf')
+            offset = time.time_ns() - time.monotonic_ns()
+            if abs(offset - clock_offset) > 1_000_000:
+                clock_steps.append((round(now - t_start, 3), (offset - clock_offset) / 1e6))
+            clock_offset = offset
             if now >= next_rss:
                 for n, p in procs.items():
                     rss[n].append((now - t_start, _rss_mib(p.pid)))
@@ -314,6 +335,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
                 next_rss = now + 5.0
             time.sleep(0.02)
         t_end = time.monotonic()
+        wall_end_ns = time.time_ns()
         cpu = {n: (_cpu_s(p.pid) - c) / (t_end - t0) * 100.0
                for n, p in procs.items() for c, t0 in [cpu0[n]]}
     finally:
@@ -348,7 +370,8 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     read = {b: _read_states(b) for b in [long_bag] + bags}    # each bag once
     seen = [published] + [np.array(got[1], dtype=np.int64) for got in read.values() if got]
     stalls = stall_figures(probe.source_ns, kills_ns, kill_every, window, probe.stamps,
-                           np.unique(np.concatenate(seen)))
+                           np.unique(np.concatenate(seen)),
+                           span_ns=(wall_start_ns, wall_end_ns or time.time_ns()))
     slopes = {n: _slope_mib_per_h(s, warmup) for n, s in rss.items()
               if n != 'analyzer_killed'}
     long_curve = {int(t // 60): round(m, 1) for t, m in rss['analyzer_long']}
@@ -356,6 +379,9 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             'split_duration_s': split_duration, 'probe_states': len(probe.source_ns),
             'loop_deaths': deaths, 'exit_codes': exits, 'tracebacks': text.count('Traceback'),
             'sim_stalls': stalls,
+            'worst_period_at_s': ((stalls['worst_end_ns'] - wall_start_ns) * 1e-9
+                                  if stalls.get('worst_end_ns') else None),
+            'clock_steps_ms': clock_steps,
             'memory_slope_mib_per_h': slopes,
             'analyzer_long_rss_mib_per_minute': long_curve,
             'cpu_percent': {n: round(c, 1) for n, c in cpu.items()},
@@ -418,9 +444,15 @@ def summary(res):
                      f'{miss} ({bad} bags), recorder counted {rec} (exact in {exact} of '
                      f'{len(rows)} bags); {len(empty)} bags without any state, '
                      f'{said} of them saying for how long joint_states was silent')
+    steps = res.get('clock_steps_ms') or []
+    lines.append(f'system clock steps > 1 ms against the monotonic clock: {len(steps)}'
+                 + (f' (first at {steps[0][0]:.1f} s: {steps[0][1]:+.1f} ms)' if steps else ''))
     s = res['sim_stalls']
     if s:
-        lines.append(f"sim write periods: worst {s['worst_ms']:.2f} ms, p99 {s['p99_ms']:.3f}"
+        at = res.get('worst_period_at_s')
+        lines.append(f"sim write periods: worst {s['worst_ms']:.2f} ms"
+                     + (f" (ending {at:.1f} s into the soak)" if at is not None else '')
+                     + f", p99 {s['p99_ms']:.3f}"
                      f" ms; after a kill {s['worst_after_kill_ms']:.2f} ms vs baseline "
                      f"{s['worst_baseline_ms']:.2f} ms: attributable "
                      f"{s['attributable_ms']:.2f} ms; the probe missed "

@@ -47,6 +47,11 @@ def test_states_the_probe_missed_are_no_stall_of_the_sim():
     slipped = np.r_[0:3000, 3300:5000]
     figures = stall_figures(source[slipped], [], 2.0, 1.0, stamps[slipped])
     assert 300.0 < figures['worst_ms'] < 301.1 and figures['probe_gaps'] == 0
+    assert figures['worst_end_ns'] == source[3300]
+    # the soak's span only: the same slip before the soak started is start-up, not soak
+    figures = stall_figures(source[slipped], [], 2.0, 1.0, stamps[slipped],
+                            span_ns=(int(source[3500]), int(source[-1])))
+    assert figures['worst_ms'] < 1.01
 
 
 def test_a_writer_that_stopped_and_a_node_deaf_to_sigint_are_named(tmp_path):
@@ -72,3 +77,7 @@ def test_a_writer_that_stopped_and_a_node_deaf_to_sigint_are_named(tmp_path):
                         '/setpoint 340813')
     assert 'analyzer_killed: 1 bags with joint_states and no /joint_commands (first k)' in lines
     assert "hung on SIGINT ['setpoint_node']" in summary(res)
+    # a step of the system clock reads as a stall in source timestamps: said beside it
+    res['clock_steps_ms'] = [(1234.5, 11488.0)]
+    assert ('system clock steps > 1 ms against the monotonic clock: 1 (first at 1234.5 s: '
+            '+11488.0 ms)') in summary(res)
