@@ -51,14 +51,16 @@ def ns_to_text(ns):
     --------
     >>> ns_to_text(1765000000123456789)
     '1765000000.123456789'
-    >>> text_to_ns(ns_to_text(-1))
-    -1
+    >>> ns_to_text(-1), text_to_ns(ns_to_text(-1))
+    ('-0.000000001', -1)
     """
-    sec, nanosec = ns_to_stamp_parts(ns)
-    return f'{sec}.{nanosec:09d}'
+    sec, nanosec = divmod(abs(int(ns)), NS_PER_S)
+    return f'{"-" if ns < 0 else ""}{sec}.{nanosec:09d}'
 
 
 def text_to_ns(text):
-    """Parse :func:`ns_to_text`'s ``'<sec>.<nanosec>'`` back to integer ns."""
-    sec, _, frac = str(text).partition('.')
-    return stamp_parts_to_ns(sec, (frac + '000000000')[:9] if frac else 0)
+    """Parse :func:`ns_to_text`'s ``'[-]<sec>.<nanosec>'`` back to integer ns."""
+    text = str(text).strip()
+    sign = -1 if text.startswith('-') else 1
+    sec, _, frac = text.lstrip('+-').partition('.')
+    return sign * stamp_parts_to_ns(sec, (frac + '000000000')[:9] if frac else 0)
