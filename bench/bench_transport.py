@@ -43,7 +43,6 @@ rclpy.init()
 _READER = _SETUP + r'''
 import time
 node = rclpy.create_node('transport_reader')
-n = [0]
 sub = node.create_subscription(JointState, 'transport_bench', lambda m: None, QOS, raw=True)
 end = time.monotonic() + float(sys.argv[2])
 while time.monotonic() < end:
@@ -51,7 +50,7 @@ while time.monotonic() < end:
 '''
 
 _WRITER = _SETUP + r'''
-import json, os, time
+import json, time
 from rclpy.serialization import serialize_message
 node = rclpy.create_node('transport_writer')
 pub = node.create_publisher(JointState, 'transport_bench', QOS)

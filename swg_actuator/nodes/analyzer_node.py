@@ -83,7 +83,7 @@ class AnalyzerNode(Node):
         if self._sim_time:
             self._feeds['/clock'] = 'clock'
         self._types, self._decoders, self._publisher_counts = {}, {}, {}
-        self._silence = self.recorder.silence = SilenceWatch(periodic={
+        self.recorder.silence = SilenceWatch(periodic={
             self.resolve_topic_name(n) for n in PERIODIC_TOPICS} | set(self._feeds))
         self._feed = JointFeed(self.worker, v['input_joint'], v['output_joint'])
         for name in sorted(self._recorded | set(self._feeds)):
@@ -153,8 +153,9 @@ class AnalyzerNode(Node):
             else:
                 self.loop.adapt(name, type_name)        # if the publishers' QoS changed
             self._publisher_counts[name] = n = self.count_publishers(name)
-            self._silence.update(name, n)    # periodic topics only: silence is a fault
-        resubscribe_silent(self._silence, self.recorder.summary(), self.loop, self.get_logger())
+            self.recorder.silence.update(name, n)    # periodic topics only: silence is a fault
+        resubscribe_silent(self.recorder.silence, self.recorder.summary(), self.loop,
+                           self.get_logger())
         for poll in self._polls:
             poll.poll()
         try:
