@@ -64,8 +64,13 @@ def run(duration=10.0, rate=1000.0, warmup=2.0):
     ex.add_node(node)
     qos = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)
     states, commands, setpoints = [], [], []
-    node.create_subscription(JointState, '/joint_states', lambda m, i: states.append(
-        (stamp_to_ns(m.header.stamp), i['source_timestamp'])), qos)
+
+    def subscribe_states():
+        return node.create_subscription(
+            JointState, '/joint_states', lambda m, i: states.append(
+                (stamp_to_ns(m.header.stamp), i['source_timestamp'])), qos)
+    state_sub = subscribe_states()
+    resubscribed = 0
     node.create_subscription(JointState, '/joint_commands', lambda m, i: commands.append(
         (stamp_to_ns(m.header.stamp), i['source_timestamp'])), qos)
     node.create_subscription(JointState, '/setpoint', lambda m, i: setpoints.append(
@@ -86,10 +91,21 @@ def run(duration=10.0, rate=1000.0, warmup=2.0):
                                  f'joint_commands, {len(setpoints)} setpoints)')
             ex.spin_once(timeout_sec=0.01)
     try:
-        # commands answer states: the loop runs once they come; the probe's own
-        # joint_states are waited for too (once it got none in 30 s while the
-        # controller did)
-        spin_until(lambda: states and commands and setpoints, 30.0, 'loop start')
+        # commands answer states: the loop runs once they come.  The probe's own
+        # joint_states are waited for too: once its reader got none in 30 s while the
+        # controller's did (a reader Fast DDS matched and never delivered to, as
+        # analyzer_node's SilenceWatch handles): after 10 s of commands without states
+        # a new reader is made, as there.
+        spin_until(lambda: commands and setpoints, 30.0, 'loop start')
+        for _ in range(2):
+            t_quiet = time.monotonic() + 10.0
+            spin_until(lambda: states or time.monotonic() > t_quiet, 11.0, 'joint_states')
+            if states:
+                break
+            node.destroy_subscription(state_sub)
+            state_sub = subscribe_states()
+            resubscribed += 1
+        spin_until(lambda: states, 10.0, 'joint_states after a new subscription')
         t_end = time.monotonic() + warmup
         spin_until(lambda: time.monotonic() > t_end, warmup + 1, 'warm-up end')
         cpu0 = {n: _cpu_seconds(p.pid) for n, p in procs.items()}
@@ -151,6 +167,7 @@ def run(duration=10.0, rate=1000.0, warmup=2.0):
         'setpoint_to_state_p50_ms': float(np.median(sp_to_state)) if sp_to_state else None,
         'commands_in_time_share': len(effect) / max(len(reaction), 1),
         'load_average': os.getloadavg(),
+        'probe_resubscribed': resubscribed,
         'executor': os.environ.get('SWG_EXECUTOR', 'single'),
     }
     return out

@@ -147,14 +147,20 @@ def test_malformed_is_counted_not_written_and_counts_reach_the_metadata(tmp_path
     rec.offer('/js', 10**9)
     rec.reject('/js', 'failed to deserialize ROS message')
     rec.lost('/js', 3)
-    assert rec.lost_total() == 2 + 1 + 3
+    # the middleware's 3 and the 2 stamp-gap periods may be the same samples: the
+    # larger count is what is known lost, plus the malformed one
+    assert rec.lost_total() == 3 + 1
+    rec.matched('/js', 1, now_ns=123)
+    rec.matched('/js', -1, now_ns=456)       # an unmatch keeps the time of the match
     lag = rec.summary(now_ns=150 * MS)['/js']['lag_ms']
     assert lag == 150 - 99
     rec.close()
     rec.close()                              # idempotent
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     custom = info['custom_data']
-    assert custom['recorder.lost_total'] == '6'
+    assert custom['recorder.lost_total'] == '4'
+    assert custom['recorder./js.writers_matched'] == '1'
+    assert custom['recorder./js.matched_ns'] == '123'
     assert custom['recorder./js.malformed_skipped'] == '1'
     assert custom['recorder./js.missing_in_gaps'] == '2'
     assert custom['recorder./js.middleware_lost'] == '3'

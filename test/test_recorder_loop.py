@@ -257,3 +257,42 @@ def test_joint_state_layout_reads_what_parse_joint_state_reads_and_relearns():
         bad[8:12] = (10**9).to_bytes(4, 'little')       # nanosec out of range
         with pytest.raises(ValueError):
             check(bytes(bad))
+
+
+def test_the_recorders_middleware_events_are_delivered():
+    # rclpy puts a subscription's event handlers in the subscription's callback group,
+    # which no executor runs: `matched` and `message_lost` of the recorder's readers
+    # were never seen (the recorder's middleware_lost count could not leave 0)
+    import threading
+
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Header
+
+    from swg_actuator.nodes.recorder_loop import RecorderLoop
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('events_check', context=ctx)
+    matched, got_match = [], threading.Event()
+
+    def on_matched(name, change):
+        matched.append((name, change))
+        got_match.set()
+    loop = RecorderLoop(node, lambda *a: None, lambda *a: None, lambda *a: None,
+                        on_matched=on_matched)
+    try:
+        loop.adapt('/events', 'std_msgs/msg/Header')
+        loop.start()                      # no executor: the recorder thread alone
+        pub = node.create_publisher(Header, '/events', QoSProfile(
+            depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        assert got_match.wait(30), 'no matched event reached the recorder'
+        assert matched[0] == ('/events', 1)
+        got_match.clear()
+        node.destroy_publisher(pub)
+        assert got_match.wait(30), 'no unmatched event reached the recorder'
+        assert matched[-1] == ('/events', -1)
+    finally:
+        loop.stop()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

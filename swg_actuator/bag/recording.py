@@ -24,6 +24,7 @@ from collections import deque
 from contextlib import nullcontext
 import struct
 import threading
+import time
 from typing import Callable, Dict, List, Optional
 
 from ..analysis.latency import stamp_parts_to_ns
@@ -287,6 +288,8 @@ class TopicStats:
         self.malformed = 0           # undecodable, skipped
         self.last_malformed = ''
         self.middleware_lost = 0     # reported lost by the middleware (message_lost)
+        self.writers_matched = 0     # writer matches of the subscriptions (matched events)
+        self.matched_ns = 0          # system time of the latest match (0: none seen)
         self.gaps = StampGaps()
         self.subscriptions = 0
         self._recent = deque(maxlen=int(dedup_window))
@@ -306,8 +309,14 @@ class TopicStats:
 
     @property
     def lost(self) -> int:
-        """Messages this topic lost: middleware losses, stamp-gap periods, malformed."""
-        return self.middleware_lost + self.gaps.missing + self.malformed
+        """Messages this topic lost: ``max(middleware, stamp gaps) + malformed``.
+
+        The middleware's ``message_lost`` count and the stamp gaps see the same lost
+        samples when both can (a stamped topic on a period grid), so they are not
+        added: the larger one is what is known lost.  An unstamped topic has only the
+        middleware's count.
+        """
+        return max(self.middleware_lost, self.gaps.missing) + self.malformed
 
     def lag_ns(self, now_ns: int) -> Optional[int]:
         """Return ``now − newest stamp recorded`` (ns), None before the first stamp."""
@@ -370,6 +379,19 @@ class TopicRecorder:
     def subscribed(self, name: str) -> None:
         """Note a (re-)subscription of ``name``: history may be delivered again."""
         self.stats[name].subscriptions += 1
+
+    def matched(self, name: str, change: int, now_ns: Optional[int] = None) -> None:
+        """Note ``change`` new writer matches of ``name``'s subscription (matched event).
+
+        The time of the latest one (system clock, ns) goes into the counts: a
+        volatile reader is owed the samples written after its writer matched it, and
+        what a late reader gets of older ones is the writer's history, delivered as
+        far as it still holds it.
+        """
+        if change > 0:
+            st = self.stats[name]
+            st.writers_matched += int(change)
+            st.matched_ns = time.time_ns() if now_ns is None else int(now_ns)
 
     def offer(self, name: str, source_ns: int, data: Optional[bytes] = None,
               seq: Optional[int] = None) -> bool:
@@ -457,6 +479,7 @@ class TopicRecorder:
             if not (st.received or st.middleware_lost):
                 continue
             row = {'received': st.received, 'recorded': st.recorded,
+                   'writers_matched': st.writers_matched, 'matched_ns': st.matched_ns,
                    'duplicates_skipped': st.duplicates, 'malformed_skipped': st.malformed,
                    'middleware_lost': st.middleware_lost, 'stamp_gaps': st.gaps.gaps,
                    'missing_in_gaps': st.gaps.missing, 'period_ns': st.gaps.period_ns,
@@ -479,7 +502,9 @@ class TopicRecorder:
                                ('malformed_skipped', st.malformed),
                                ('middleware_lost', st.middleware_lost),
                                ('stamp_gaps', g.gaps), ('missing_in_gaps', g.missing),
-                               ('time_base_shifts', g.time_base_shifts)):
+                               ('time_base_shifts', g.time_base_shifts),
+                               ('writers_matched', st.writers_matched),
+                               ('matched_ns', st.matched_ns)):
                 data[f'recorder.{name}.{key}'] = str(value)
         data.update(self._silence_data({n for n, st in self.stats.items() if st.received}))
         return data

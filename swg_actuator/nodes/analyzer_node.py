@@ -73,7 +73,7 @@ class AnalyzerNode(Node):
             window_periods=v['window_periods'], excitation_frequency=v['excitation_frequency'],
             ratio=v['ratio'] or None), self._on_outcome)   # 0: not known until sim_node says
         self.loop = RecorderLoop(self, self._on_message, self.recorder.lost, self._on_error,
-                                 self.recorder.subscribed)
+                                 self.recorder.subscribed, self.recorder.matched)
         self._lag_pub = self.create_publisher(Float64, 'analysis/phase_lag', 10)
         self._diag_pub = self.create_publisher(diag.DiagnosticArray, '/diagnostics', 10)
         known = {self.resolve_topic_name(k): t for k, t in LOOP_TOPIC_TYPES.items()}

@@ -28,7 +28,14 @@ __all__ = ['PolledSubscription', 'NeverScheduled', 'SubscriberCheck']
 
 
 class _NeverScheduled(CallbackGroup):
-    """A callback group the executor never runs (its entities are polled instead)."""
+    """A callback group the executor never runs (its entities are polled instead).
+
+    That includes the subscriptions' middleware events, which rclpy puts in the same
+    group.  An executor let run them was seen spinning in its wait loop, GIL held,
+    while its subscription's thread waited on a 1 kHz /clock (setpoint_node published
+    nothing; rmw_fastrtps_cpp 8.4.3).  Whoever polls the subscription handles its
+    events, as :class:`~swg_actuator.nodes.recorder_loop.RecorderLoop` does.
+    """
 
     def can_execute(self, entity):
         return False

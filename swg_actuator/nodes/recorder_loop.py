@@ -159,18 +159,25 @@ class RecorderLoop:
         Called on the recorder thread for every message; ``info`` holds
         ``source_timestamp`` and ``received_timestamp`` (ns).
     on_lost : callable(name, count)
-        Middleware ``message_lost`` events (best-effort subscriptions).
+        Middleware ``message_lost`` events.
     on_error : callable(name, exc)
         An exception escaped ``on_message`` (the thread goes on).
     on_subscribed : callable(name), optional
         A new subscription of ``name`` was made (the publishers' history may be
         delivered again).
+    on_matched : callable(name, change), optional
+        ``change`` writers matched (> 0) or unmatched (< 0) a subscription of
+        ``name``.
+
+    All of them run on the recorder thread.
     """
 
-    def __init__(self, node, on_message, on_lost, on_error, on_subscribed=None):
+    def __init__(self, node, on_message, on_lost, on_error, on_subscribed=None,
+                 on_matched=None):
         self._node = node
         self._on_message, self._on_lost, self._on_error = on_message, on_lost, on_error
         self._on_subscribed = on_subscribed or (lambda name: None)
+        self._on_matched = on_matched or (lambda name, change: None)
         self._lock = threading.Lock()        # guards the subscription set
         self._subs = {}
         self._never = NeverScheduled()
@@ -225,6 +232,9 @@ class RecorderLoop:
             def lost(info, name=name):
                 self._on_lost(name, info.total_count_change)
 
+            def matched(info, name=name):
+                self._on_matched(name, info.current_count_change)
+
             s.sub = self._node.create_subscription(
                 cls, name, lambda data: None, QoSProfile(
                     history=HistoryPolicy.KEEP_LAST, depth=qos.depth,
@@ -234,7 +244,8 @@ class RecorderLoop:
                                 if qos.durability == 'transient_local'
                                 else DurabilityPolicy.VOLATILE)),
                 raw=True, callback_group=self._never,
-                event_callbacks=SubscriptionEventCallbacks(message_lost=lost))
+                event_callbacks=SubscriptionEventCallbacks(message_lost=lost,
+                                                           matched=matched))
         self._on_subscribed(name)
 
     def start(self):
@@ -254,31 +265,53 @@ class RecorderLoop:
                     self._drain(s)
 
     def _run(self):
-        wait_set, size = None, -1
+        wait_set, size = None, None
         ctx = self._node.context
         while self._running:
             with self._lock:
                 subs = list(self._subs.values())
+                # The subscriptions' middleware events (matched, message_lost, QoS
+                # warnings) are this thread's too: rclpy gives them the subscription's
+                # callback group, which no executor runs, and an executor waiting on
+                # them would be woken by every message of the subscription as well.
+                events = [h for s in subs for h in s.sub.event_handlers]
                 try:
                     with ExitStack() as stack:
                         for s in subs:
                             stack.enter_context(s.sub.handle)
+                        for h in events:
+                            stack.enter_context(h)
                         stack.enter_context(ctx.handle)
-                        if size != len(subs):
-                            wait_set = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, ctx.handle)
-                            size = len(subs)
+                        if size != (len(subs), len(events)):
+                            size = (len(subs), len(events))
+                            wait_set = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, len(events),
+                                                      ctx.handle)
                         wait_set.clear_entities()
                         for s in subs:
                             wait_set.add_subscription(s.sub.handle)
+                        for h in events:
+                            h.add_to_wait_set(wait_set)
                         wait_set.wait(50_000_000)          # ns: wake to see _running
+                        ready = [h for h in events if h.is_ready(wait_set)]
+                        taken = [(h, h.take_data()) for h in ready]
                     for s in subs:
                         self._drain(s)
+                    for h, data in taken:
+                        self._event(h, data)
                     self.rounds += 1
                 except Exception:
                     if ctx.ok() and self._running:
                         raise
                     return                                 # shutting down
             time.sleep(_COALESCE_S)
+
+    def _event(self, handler, data):
+        if not data:
+            return
+        try:
+            handler.callback(data)
+        except Exception as exc:  # noqa: BLE001 - an event must not end recording
+            self._on_error(f'event {handler.event_type!r}', exc)
 
     def _drain(self, s):
         sub = s.sub
