@@ -95,6 +95,52 @@ def test_a_child_process_starts_from_the_users_settings_not_the_parents_profile(
     assert configure_fastdds(user).path is None and user[PROFILE_ENV] == str(mine)
 
 
+def _user_port(path):
+    loc = _rtps(path).find(f'{NS}defaultUnicastLocatorList')
+    return None if loc is None else int(loc.find(f'.//{NS}port').text)
+
+
+def test_the_recorder_gets_a_user_data_port_of_its_own(tmp_path):
+    # a recorder started after a SIGKILLed one took the dead one's ports (lowest free
+    # participant id) and with them samples its writer had not matched it for
+    env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'XDG_CACHE_HOME': str(tmp_path)}
+    first = configure_fastdds(dict(env), reader_queues=True)
+    second = configure_fastdds(dict(env), reader_queues=True)
+    ports = _user_port(first.path), _user_port(second.path)
+    assert None not in ports and ports[0] != ports[1]
+    assert not any(7400 <= p < 7650 for p in ports)     # not domain 0's well-known ports
+    assert first.path.name.endswith(f'_p{ports[0]}.xml')
+    assert _user_port(configure_fastdds(dict(env)).path) is None     # other nodes: none
+    # the user's transports keep their ports
+    user = dict(env, FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
+    assert ET.parse(configure_fastdds(user, reader_queues=True).path).getroot().find(
+        f'{NS}participant') is None
+
+
+def test_old_one_process_profiles_are_removed(tmp_path):
+    import time
+    env = {'XDG_CACHE_HOME': str(tmp_path)}
+    base = tmp_path / 'swg_actuator'
+    base.mkdir()
+    old = base / 'fastdds_0123456789abcdef_p40000.xml'
+    fresh = base / 'fastdds_0123456789abcdef_p40001.xml'
+    shared = base / 'fastdds_0123456789abcdef.xml'
+    other = base / 'fastdds_notours_p40002.xml'
+    for f in (old, fresh, shared, other):
+        f.write_text('<profiles/>')
+    day_ago = time.time() - 2 * 24 * 3600
+    for f in (old, shared, other):
+        os.utime(f, (day_ago, day_ago))
+    configure_fastdds(env, reader_queues=True)
+    assert not old.exists()
+    assert fresh.exists() and shared.exists() and other.exists()
+    # a child of a long-lived parent whose one-process file is gone starts from the
+    # user's settings, as when it is there
+    child = dict(env, **{PROFILE_ENV: str(old)})
+    setup = configure_fastdds(child)
+    assert setup.path is not None and child[PROFILE_ENV] == str(setup.path)
+
+
 def _fastdds_segments(pid):
     maps = Path(f'/proc/{pid}/maps').read_text()
     return {line.split()[-1] for line in maps.splitlines() if '/dev/shm/fastrtps' in line}
@@ -139,3 +185,46 @@ def test_the_recorder_process_takes_both_settings(tmp_path):
     root = ET.parse(path).getroot()
     assert root.find(f'{NS}data_reader') is not None
     assert root.find(f'{NS}participant/{NS}rtps/{NS}useBuiltinTransports').text == 'false'
+
+
+def _udp_ports(pid):
+    """Local UDP ports of the sockets process ``pid`` holds (from /proc)."""
+    inodes = set()
+    for fd in Path(f'/proc/{pid}/fd').iterdir():
+        try:
+            target = os.readlink(fd)
+        except OSError:
+            continue
+        if target.startswith('socket:['):
+            inodes.add(target[8:-1])
+    ports = set()
+    for table in ('/proc/net/udp', '/proc/net/udp6'):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            f = line.split()
+            if f[9] in inodes:
+                ports.add(int(f[1].rsplit(':', 1)[1], 16))
+    return ports
+
+
+def test_a_real_recorder_takes_its_user_traffic_on_a_port_of_its_own(tmp_path):
+    # participant k of domain d listens on 7400 + 250 d + 10 + 2 k (discovery) and
+    # + 11 + 2 k (user data): a recorder restarted after a SIGKILL is the dead one's k
+    from ros_harness import DOMAIN_ID
+    probe = Probe('fastdds_port_probe')
+    node = NodeProcess('analyzer_node', ['-p', f'bag_path:={tmp_path / "bag"}'],
+                       log_dir=tmp_path)
+    try:
+        probe.spin_until(lambda: probe.node.count_publishers('/diagnostics') >= 1, 60.0,
+                         'analyzer_node up')
+        base = 7400 + 250 * DOMAIN_ID
+        ports = _udp_ports(node.proc.pid)
+        discovery = [p for p in ports if base + 10 <= p < base + 250 and (p - base) % 2 == 0]
+        assert discovery, ports                      # discovery on its well-known port
+        assert not [p for p in ports if p - 1 in discovery], ports   # user data not there
+    finally:
+        assert node.stop() == 0, node.log()
+        probe.close()

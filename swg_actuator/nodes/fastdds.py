@@ -23,6 +23,17 @@ in a private per-user directory:
   a 1 kHz topic would lose samples.  ``max_samples`` goes up to
   :data:`~swg_actuator.bag.qos.MAX_QUEUE`; memory is taken only as samples queue up
   (``allocated_samples`` 100).
+* **A user-data port of its own** (the recorder, with the UDP transport above).  Fast
+  DDS numbers a process's participant with the lowest free id, and its ports follow
+  from it: a recorder started after one that was SIGKILLed gets the dead one's ports.
+  A writer keeps sending to the dead reader until its lease runs out (20 s), so the
+  new recorder took samples its writer had not matched it for, some of them with
+  holes that are never repaired (a volatile writer answers a request for a sample
+  written before the match with a GAP: Fast DDS ``ReaderProxy::start`` and
+  ``requested_changes_set``).  In a soak that was 277 states missing in 5 of 120
+  restarted bags, all in a bag's first 0.1 s.  The recorder's user traffic therefore
+  goes to a port the operating system just handed out (ephemeral range), announced
+  in discovery as usual; discovery keeps the well-known ports.
 
 Nothing is changed when another RMW is selected, when the user set a profiles file,
 or when the directory cannot be written; the transports are left alone when the user
@@ -34,6 +45,9 @@ chose them (``FASTDDS_BUILTIN_TRANSPORTS``), configures discovery in the middlew
 import hashlib
 import os
 from pathlib import Path
+import re
+import socket
+import time
 from typing import NamedTuple, Optional
 from xml.sax.saxutils import escape
 
@@ -50,6 +64,10 @@ _RANGE_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 #: process (which inherits the changed environment) starts from the user's settings.
 _USER_RANGE_ENV = 'SWG_USER_DISCOVERY_RANGE'
 _HEADER = '<!-- swg_actuator node profile (swg_actuator/nodes/fastdds.py) -->'
+#: Names of the files written here: by content, and with the user-data port if any.
+_NAME = re.compile(r'fastdds_[0-9a-f]{16}(_p\d+)?\.xml')
+#: A file with a port of its own is one process's: removed once older than this (s).
+_PORT_FILE_MAX_AGE_S = 24 * 3600.0
 
 _READER = """  <data_reader profile_name="swg_recorder_reader" is_default_profile="true">
     <topic>
@@ -70,7 +88,7 @@ _TRANSPORT = """  <transport_descriptors>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="swg_participant" is_default_profile="true">
-    <rtps>{builtin}
+    <rtps>{builtin}{user_port}
       <userTransports><transport_id>swg_udpv4</transport_id></userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
     </rtps>
@@ -96,8 +114,11 @@ class FastDdsSetup(NamedTuple):
     note: str
 
 
-def _transport_section(env):
-    """Return (XML or '', range to set or None, note) for the transports."""
+def _transport_section(env, user_port=''):
+    """Return (XML or '', range to set or None, note) for the transports.
+
+    ``user_port``: the participant's user-data locator XML, if it gets one.
+    """
     if env.get(KEEP_SHM_ENV, '') == '1':
         return '', None, f'shared memory kept ({KEEP_SHM_ENV}=1)'
     if env.get('FASTDDS_BUILTIN_TRANSPORTS'):
@@ -114,9 +135,45 @@ def _transport_section(env):
                           f'</locator>' for p in peers)
         xml = _TRANSPORT.format(
             peers_range='\n      <maxInitialPeersRange>32</maxInitialPeersRange>',
-            builtin=_LOCALHOST_BUILTIN.format(peers=lines))
+            builtin=_LOCALHOST_BUILTIN.format(peers=lines), user_port=user_port)
         return xml, 'SYSTEM_DEFAULT', 'UDPv4 only; LOCALHOST discovery set in the profile'
-    return _TRANSPORT.format(peers_range='', builtin=''), None, 'UDPv4 only'
+    return (_TRANSPORT.format(peers_range='', builtin='', user_port=user_port), None,
+            'UDPv4 only')
+
+
+_USER_PORT = """
+      <defaultUnicastLocatorList>
+        <locator><udpv4><address>0.0.0.0</address><port>{port}</port></udpv4></locator>
+      </defaultUnicastLocatorList>"""
+
+
+def fresh_udp_port(domain_id=0) -> int:
+    """Return a UDP port the operating system has just handed out (ephemeral, free now).
+
+    Fast DDS's own sending sockets take ports from the same range.  One inside the
+    250 well-known ports of ``domain_id`` (``7400 + 250 * domain_id`` on) is not used:
+    a participant started later would want it.  Another process could take the port
+    before Fast DDS binds it; the kernel picks ephemeral ports at random from tens of
+    thousands, so that is not expected.
+    """
+    low = 7400 + 250 * int(domain_id)
+    while True:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(('0.0.0.0', 0))
+            port = s.getsockname()[1]
+        if not low <= port < low + 250:
+            return port
+
+
+def _remove_old_port_files(base, now=None):
+    """Remove this module's one-process files (``_p<port>``) older than a day."""
+    now = time.time() if now is None else now
+    for f in base.glob('fastdds_*_p*.xml'):
+        try:
+            if _NAME.fullmatch(f.name) and now - f.stat().st_mtime > _PORT_FILE_MAX_AGE_S:
+                f.unlink()
+        except OSError:
+            pass                  # another process removed it, or not ours to remove
 
 
 def _forget_inherited(env):
@@ -125,7 +182,8 @@ def _forget_inherited(env):
     try:
         ours = bool(path) and _HEADER in Path(path).read_text()[:300]
     except OSError:
-        ours = False
+        # one of ours already removed (a one-process file of a long-lived parent)
+        ours = bool(path) and bool(_NAME.fullmatch(Path(path).name))
     if ours:
         del env[PROFILE_ENV]
         if _USER_RANGE_ENV in env:
@@ -142,8 +200,9 @@ def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsS
     env : dict, optional
         Environment to read and update (default ``os.environ``).
     reader_queues : bool
-        Also let readers queue up to :data:`~swg_actuator.bag.qos.MAX_QUEUE` samples
-        (analyzer_node's recorder).
+        Also let readers queue up to :data:`~swg_actuator.bag.qos.MAX_QUEUE` samples,
+        and give user traffic a port of its own when the transports are this
+        module's (analyzer_node's recorder).
     cache_dir : str or Path, optional
         Where to write the file (default ``$XDG_CACHE_HOME/swg_actuator`` or
         ``~/.cache/swg_actuator``, created mode 0700).
@@ -160,7 +219,14 @@ def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsS
     _forget_inherited(env)
     if env.get(PROFILE_ENV):
         return FastDdsSetup(None, True, f'the user\'s {PROFILE_ENV} is used as it is')
-    transport, new_range, note = _transport_section(env)
+    try:
+        domain = int(env.get('ROS_DOMAIN_ID', '') or 0)
+    except ValueError:
+        domain = 0                 # rcl refuses it with its own message
+    port = fresh_udp_port(domain) if reader_queues else None
+    transport, new_range, note = _transport_section(
+        env, '' if port is None else _USER_PORT.format(port=port))
+    port = port if transport else None        # the user's transports: their ports too
     body = transport + (_READER.format(limit=MAX_QUEUE) if reader_queues else '')
     if not body:
         return FastDdsSetup(None, True, note)
@@ -171,9 +237,12 @@ def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsS
     base = Path(cache_dir or Path(env.get('XDG_CACHE_HOME') or Path.home() / '.cache')
                 / 'swg_actuator')
     # Named by content: processes with different settings never share a file.
-    path = base / f'fastdds_{hashlib.sha256(text.encode()).hexdigest()[:16]}.xml'
+    suffix = '' if port is None else f'_p{port}'
+    path = base / f'fastdds_{hashlib.sha256(text.encode()).hexdigest()[:16]}{suffix}.xml'
     try:
         base.mkdir(mode=0o700, parents=True, exist_ok=True)
+        if port is not None:
+            _remove_old_port_files(base)
         if not path.is_file() or path.read_text() != text:
             tmp = base / f'.{path.name}.{os.getpid()}'
             tmp.write_text(text)

@@ -272,14 +272,13 @@ class RecorderLoop:
                 subs = list(self._subs.values())
                 # The subscriptions' middleware events (matched, message_lost, QoS
                 # warnings) are this thread's too: rclpy gives them the subscription's
-                # callback group, which no executor runs, and an executor waiting on
-                # them would be woken by every message of the subscription as well.
-                events = [h for s in subs for h in s.sub.event_handlers]
+                # callback group, which no executor runs (polling._NeverScheduled).
+                events = [(s.name, h) for s in subs for h in s.sub.event_handlers]
                 try:
                     with ExitStack() as stack:
                         for s in subs:
                             stack.enter_context(s.sub.handle)
-                        for h in events:
+                        for _, h in events:
                             stack.enter_context(h)
                         stack.enter_context(ctx.handle)
                         if size != (len(subs), len(events)):
@@ -289,15 +288,15 @@ class RecorderLoop:
                         wait_set.clear_entities()
                         for s in subs:
                             wait_set.add_subscription(s.sub.handle)
-                        for h in events:
+                        for _, h in events:
                             h.add_to_wait_set(wait_set)
                         wait_set.wait(50_000_000)          # ns: wake to see _running
-                        ready = [h for h in events if h.is_ready(wait_set)]
-                        taken = [(h, h.take_data()) for h in ready]
+                        taken = [(name, h, h.take_data()) for name, h in events
+                                 if h.is_ready(wait_set)]
                     for s in subs:
                         self._drain(s)
-                    for h, data in taken:
-                        self._event(h, data)
+                    for name, h, data in taken:
+                        self._event(name, h, data)
                     self.rounds += 1
                 except Exception:
                     if ctx.ok() and self._running:
@@ -305,13 +304,13 @@ class RecorderLoop:
                     return                                 # shutting down
             time.sleep(_COALESCE_S)
 
-    def _event(self, handler, data):
+    def _event(self, name, handler, data):
         if not data:
             return
         try:
             handler.callback(data)
         except Exception as exc:  # noqa: BLE001 - an event must not end recording
-            self._on_error(f'event {handler.event_type!r}', exc)
+            self._on_error(name, exc)
 
     def _drain(self, s):
         sub = s.sub
