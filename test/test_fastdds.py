@@ -18,7 +18,8 @@ import xml.etree.ElementTree as ET
 import pytest
 from sensor_msgs.msg import JointState
 
-from swg_actuator.nodes.fastdds import configure_fastdds, KEEP_SHM_ENV, PROFILE_ENV
+from swg_actuator.nodes.fastdds import (configure_fastdds, KEEP_SHM_ENV, PROFILE_ENV,
+                                        RECORDER_RECEIVE_BUFFER)
 
 from ros_harness import child_env, NodeProcess, Probe
 
@@ -111,6 +112,10 @@ def test_the_recorder_gets_a_user_data_port_of_its_own(tmp_path):
     assert not any(7400 <= p < 7650 for p in ports)     # not domain 0's well-known ports
     assert first.path.name.endswith(f'_p{ports[0]}.xml')
     assert _user_port(configure_fastdds(dict(env)).path) is None     # other nodes: none
+    size = ET.parse(first.path).getroot().find(f'.//{NS}receiveBufferSize')
+    assert size is not None and int(size.text) == RECORDER_RECEIVE_BUFFER
+    assert ET.parse(configure_fastdds(dict(env)).path).getroot().find(
+        f'.//{NS}receiveBufferSize') is None
     # the user's transports keep their ports
     user = dict(env, FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
     assert ET.parse(configure_fastdds(user, reader_queues=True).path).getroot().find(
@@ -187,44 +192,49 @@ def test_the_recorder_process_takes_both_settings(tmp_path):
     assert root.find(f'{NS}participant/{NS}rtps/{NS}useBuiltinTransports').text == 'false'
 
 
-def _udp_ports(pid):
-    """Local UDP ports of the sockets process ``pid`` holds (from /proc)."""
-    inodes = set()
-    for fd in Path(f'/proc/{pid}/fd').iterdir():
-        try:
-            target = os.readlink(fd)
-        except OSError:
-            continue
-        if target.startswith('socket:['):
-            inodes.add(target[8:-1])
-    ports = set()
-    for table in ('/proc/net/udp', '/proc/net/udp6'):
-        try:
-            lines = Path(table).read_text().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            f = line.split()
-            if f[9] in inodes:
-                ports.add(int(f[1].rsplit(':', 1)[1], 16))
-    return ports
+# A process set up as the recorder: its participant's sockets, (port, SO_RCVBUF) each.
+_SOCKETS = r'''
+import json, os, socket, sys
+from swg_actuator.nodes.fastdds import configure_fastdds
+setup = configure_fastdds(reader_queues=True)
+import rclpy
+rclpy.init()
+node = rclpy.create_node('socket_check')
+out = []
+for fd in os.listdir('/proc/self/fd'):
+    try:
+        s = socket.socket(fileno=os.dup(int(fd)))
+    except OSError:
+        continue
+    try:
+        if s.type == socket.SOCK_DGRAM:
+            out.append((s.getsockname()[1], s.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)))
+    except OSError:
+        pass
+    finally:
+        s.detach()
+print(json.dumps({'profile': str(setup.path), 'sockets': out}))
+'''
 
 
-def test_a_real_recorder_takes_its_user_traffic_on_a_port_of_its_own(tmp_path):
+def test_a_real_recorder_listens_on_its_own_port_with_a_deep_buffer(tmp_path):
     # participant k of domain d listens on 7400 + 250 d + 10 + 2 k (discovery) and
     # + 11 + 2 k (user data): a recorder restarted after a SIGKILL is the dead one's k
+    import json
     from ros_harness import DOMAIN_ID
-    probe = Probe('fastdds_port_probe')
-    node = NodeProcess('analyzer_node', ['-p', f'bag_path:={tmp_path / "bag"}'],
-                       log_dir=tmp_path)
-    try:
-        probe.spin_until(lambda: probe.node.count_publishers('/diagnostics') >= 1, 60.0,
-                         'analyzer_node up')
-        base = 7400 + 250 * DOMAIN_ID
-        ports = _udp_ports(node.proc.pid)
-        discovery = [p for p in ports if base + 10 <= p < base + 250 and (p - base) % 2 == 0]
-        assert discovery, ports                      # discovery on its well-known port
-        assert not [p for p in ports if p - 1 in discovery], ports   # user data not there
-    finally:
-        assert node.stop() == 0, node.log()
-        probe.close()
+    env = dict(child_env(), XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=str(ROOT))
+    env.pop(PROFILE_ENV, None)
+    out = subprocess.run([sys.executable, '-c', _SOCKETS], env=env, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    ports = dict(got['sockets'])
+    base = 7400 + 250 * DOMAIN_ID
+    discovery = [p for p in ports if base + 10 <= p < base + 250 and (p - base) % 2 == 0]
+    assert discovery, ports                                  # discovery: well-known
+    assert not [p for p in ports if p - 1 in discovery], ports   # user data: not there
+    user = _user_port(got['profile'])
+    assert user in ports, (user, ports)
+    # Linux reports twice what was set, at most twice net.core.rmem_max
+    rmem_max = int(Path('/proc/sys/net/core/rmem_max').read_text())
+    assert ports[user] >= 2 * min(RECORDER_RECEIVE_BUFFER, rmem_max), ports[user]

@@ -34,6 +34,12 @@ in a private per-user directory:
   restarted bags, all in a bag's first 0.1 s.  The recorder's user traffic therefore
   goes to a port the operating system just handed out (ephemeral range), announced
   in discovery as usual; discovery keeps the well-known ports.
+* **A deep socket receive buffer** (the recorder, same condition).  A recorder that
+  starts beside a running 1 kHz loop takes every topic's samples at once while its
+  Python side is still building the node; its user-data socket, at the system's
+  default 208 KiB, dropped 66–165 datagrams at such starts in a soak (``ss -m``,
+  ``d``), each then repaired by the writer.  It asks for
+  :data:`RECORDER_RECEIVE_BUFFER`; Linux caps that at ``net.core.rmem_max``.
 
 Nothing is changed when another RMW is selected, when the user set a profiles file,
 or when the directory cannot be written; the transports are left alone when the user
@@ -84,7 +90,7 @@ _READER = """  <data_reader profile_name="swg_recorder_reader" is_default_profil
 _TRANSPORT = """  <transport_descriptors>
     <transport_descriptor>
       <transport_id>swg_udpv4</transport_id>
-      <type>UDPv4</type>{peers_range}
+      <type>UDPv4</type>{peers_range}{buffers}
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="swg_participant" is_default_profile="true">
@@ -114,10 +120,11 @@ class FastDdsSetup(NamedTuple):
     note: str
 
 
-def _transport_section(env, user_port=''):
+def _transport_section(env, user_port='', buffers=''):
     """Return (XML or '', range to set or None, note) for the transports.
 
-    ``user_port``: the participant's user-data locator XML, if it gets one.
+    ``user_port``: the participant's user-data locator XML, if it gets one;
+    ``buffers``: socket buffer sizes of the UDP transport, if set.
     """
     if env.get(KEEP_SHM_ENV, '') == '1':
         return '', None, f'shared memory kept ({KEEP_SHM_ENV}=1)'
@@ -135,11 +142,18 @@ def _transport_section(env, user_port=''):
                           f'</locator>' for p in peers)
         xml = _TRANSPORT.format(
             peers_range='\n      <maxInitialPeersRange>32</maxInitialPeersRange>',
-            builtin=_LOCALHOST_BUILTIN.format(peers=lines), user_port=user_port)
+            builtin=_LOCALHOST_BUILTIN.format(peers=lines), user_port=user_port,
+            buffers=buffers)
         return xml, 'SYSTEM_DEFAULT', 'UDPv4 only; LOCALHOST discovery set in the profile'
-    return (_TRANSPORT.format(peers_range='', builtin='', user_port=user_port), None,
-            'UDPv4 only')
+    return (_TRANSPORT.format(peers_range='', builtin='', user_port=user_port,
+                              buffers=buffers), None, 'UDPv4 only')
 
+
+#: Receive buffer asked for the recorder's sockets (B); the kernel caps it at
+#: ``net.core.rmem_max``.
+RECORDER_RECEIVE_BUFFER = 4 * 2**20
+_BUFFERS = """
+      <receiveBufferSize>{n}</receiveBufferSize>"""
 
 _USER_PORT = """
       <defaultUnicastLocatorList>
@@ -225,7 +239,8 @@ def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsS
         domain = 0                 # rcl refuses it with its own message
     port = fresh_udp_port(domain) if reader_queues else None
     transport, new_range, note = _transport_section(
-        env, '' if port is None else _USER_PORT.format(port=port))
+        env, '' if port is None else _USER_PORT.format(port=port),
+        _BUFFERS.format(n=RECORDER_RECEIVE_BUFFER) if reader_queues else '')
     port = port if transport else None        # the user's transports: their ports too
     body = transport + (_READER.format(limit=MAX_QUEUE) if reader_queues else '')
     if not body:
