@@ -25,15 +25,13 @@ in a private per-user directory:
   (``allocated_samples`` 100).
 * **A user-data port of its own** (the recorder, with the UDP transport above).  Fast
   DDS numbers a process's participant with the lowest free id, and its ports follow
-  from it: a recorder started after one that was SIGKILLed gets the dead one's ports.
-  A writer keeps sending to the dead reader until its lease runs out (20 s), so the
-  new recorder took samples its writer had not matched it for, some of them with
-  holes that are never repaired (a volatile writer answers a request for a sample
-  written before the match with a GAP: Fast DDS ``ReaderProxy::start`` and
-  ``requested_changes_set``).  In a soak that was 277 states missing in 5 of 120
-  restarted bags, all in a bag's first 0.1 s.  The recorder's user traffic therefore
-  goes to a port the operating system just handed out (ephemeral range), announced
-  in discovery as usual; discovery keeps the well-known ports.
+  from it: a recorder started after one that was SIGKILLed gets the dead one's ports,
+  and the writers keep sending to the dead reader there until its lease runs out
+  (20 s), on top of what they send the new one.  Restarted recorders were the only
+  ones to miss states (a soak: 277 in 5 of 120 restarted bags, all in a bag's first
+  0.1 s).  The recorder's user traffic goes to a port the operating system just
+  handed out (ephemeral range), announced in discovery as any locator is; discovery
+  keeps the well-known ports.
 * **A deep socket receive buffer** (the recorder, same condition).  A recorder that
   starts beside a running 1 kHz loop takes every topic's samples at once while its
   Python side is still building the node; its user-data socket, at the system's
