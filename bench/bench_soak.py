@@ -157,20 +157,10 @@ def _bag_loss(bag, published, got=False):
     st = np.unique(np.array(stamps, dtype=np.int64))
     a, b = np.searchsorted(published, [st[0], st[-1] + 1])
     span = published[a:b]
-    missing = span[~np.isin(span, st)]
-    missing_in_bag = int(len(missing))
-    # A volatile reader is owed what was written after its writer matched it; older
-    # states it gets are the writer's history.  The reader's match time (system clock,
-    # as the sim's stamps in real time) splits the missing ones.
-    matched_ns = int(custom.get('recorder./joint_states.matched_ns') or 0)
+    missing_in_bag = int(len(span) - np.isin(span, st).sum())
     return {'bag': bag.name, 'files': len(r.files), 'states': int(len(stamps)),
             'unique': int(len(st)), 'published_in_span': int(len(span)),
             'missing_in_bag': missing_in_bag,
-            'matched_ns': matched_ns or None,
-            'first_state_before_match_ms': (round((matched_ns - int(st[0])) * 1e-6, 3)
-                                            if matched_ns else None),
-            'missing_before_match': (int((missing < matched_ns).sum()) if matched_ns
-                                     else None),
             'not_seen_by_probe': int(len(st) - np.isin(st, span).sum()),
             'topic_counts': counts,
             'recorder_missing': None if rec is None else int(rec),
@@ -369,8 +359,11 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
                 exits[n] = p.wait(10.0)
             except subprocess.TimeoutExpired:
                 # alive but deaf to SIGINT: a thread blocked for good (e.g. in a
-                # middleware call), a loop death that kept the process
+                # middleware call), a loop death that kept the process.  Its threads'
+                # stacks go to nodes.log first (runtime.run_node: SIGUSR1).
                 exits[n] = 'hung'
+                p.send_signal(signal.SIGUSR1)
+                time.sleep(1.0)
                 p.kill()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
@@ -450,16 +443,10 @@ def summary(res):
                     (r.get('recorder_missing') or 0) == r['missing_in_bag'])
         empty = [r for r in rows if not r.get('states')]
         said = sum(1 for r in empty if r.get('recorder_silent_s'))
-        before = [r['missing_before_match'] for r in rows
-                  if r.get('missing_before_match') is not None]
         lines.append(f'{label}: {len(rows)} bags, {states} states, missing inside '
                      f'{miss} ({bad} bags), recorder counted {rec} (exact in {exact} of '
                      f'{len(rows)} bags); {len(empty)} bags without any state, '
                      f'{said} of them saying for how long joint_states was silent')
-        if before:
-            lines.append(f'{label}: of the missing, {sum(before)} were written before '
-                         f'the recorder matched the sim (writer history; match time known '
-                         f'in {len(before)} of {len(rows)} bags)')
     steps = res.get('clock_steps_ms') or []
     lines.append(f'system clock steps > 1 ms against the monotonic clock: {len(steps)}'
                  + (f' (first at {steps[0][0]:.1f} s: {steps[0][1]:+.1f} ms)' if steps else ''))

@@ -150,8 +150,8 @@ def test_malformed_is_counted_not_written_and_counts_reach_the_metadata(tmp_path
     # the middleware's 3 and the 2 stamp-gap periods may be the same samples: the
     # larger count is what is known lost, plus the malformed one
     assert rec.lost_total() == 3 + 1
-    rec.matched('/js', 1, now_ns=123)
-    rec.matched('/js', -1, now_ns=456)       # an unmatch keeps the time of the match
+    rec.matched('/js', 1)
+    rec.matched('/js', -1)                   # an unmatch is no match
     lag = rec.summary(now_ns=150 * MS)['/js']['lag_ms']
     assert lag == 150 - 99
     rec.close()
@@ -160,7 +160,6 @@ def test_malformed_is_counted_not_written_and_counts_reach_the_metadata(tmp_path
     custom = info['custom_data']
     assert custom['recorder.lost_total'] == '4'
     assert custom['recorder./js.writers_matched'] == '1'
-    assert custom['recorder./js.matched_ns'] == '123'
     assert custom['recorder./js.malformed_skipped'] == '1'
     assert custom['recorder./js.missing_in_gaps'] == '2'
     assert custom['recorder./js.middleware_lost'] == '3'

@@ -81,33 +81,3 @@ def test_a_writer_that_stopped_and_a_node_deaf_to_sigint_are_named(tmp_path):
     res['clock_steps_ms'] = [(1234.5, 11488.0)]
     assert ('system clock steps > 1 ms against the monotonic clock: 1 (first at 1234.5 s: '
             '+11488.0 ms)') in summary(res)
-
-
-def test_missing_states_are_split_at_the_recorders_match_time(tmp_path):
-    # a volatile reader is owed what its writer wrote after matching it: the soak
-    # reports apart the states of the writer's history that a restarted recorder lacks
-    from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import JointState
-
-    def state(ns):
-        m = JointState()
-        m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-        return serialize_message(m)
-    t0 = 1_700_000_000 * 1_000_000_000
-    kept = [k for k in range(100) if k not in (5, 6, 7, 50, 51)]
-    bag = tmp_path / 'm'
-    with BagWriter(bag) as w:
-        w.add_topic('/joint_states', 'sensor_msgs/msg/JointState')
-        for k in kept:
-            w.write('/joint_states', state(t0 + k * MS), t0 + k * MS)
-        w.set_custom_data({'recorder./joint_states.matched_ns': str(t0 + 20 * MS),
-                           'recorder./joint_states.missing_in_gaps': '5'})
-    row = _bag_loss(bag, t0 + np.arange(100, dtype=np.int64) * MS)
-    assert row['missing_in_bag'] == 5
-    assert row['missing_before_match'] == 3
-    assert row['first_state_before_match_ms'] == 20.0
-    res = {'duration_s': 60.0, 'kills': 1, 'loop_deaths': {}, 'tracebacks': 0,
-           'bag_long': None, 'bags_killed': [row], 'sim_stalls': None,
-           'memory_slope_mib_per_h': {}, 'cpu_percent': {}}
-    assert ('analyzer_killed: of the missing, 3 were written before the recorder matched '
-            'the sim (writer history; match time known in 1 of 1 bags)') in summary(res)

@@ -242,6 +242,23 @@ def test_node_with_own_signal_handling_stops_quietly_too(signals, tmp_path):
         probe.close()
 
 
+def test_a_node_asked_with_sigusr1_prints_its_threads_stacks_and_goes_on(tmp_path):
+    # a soak's setpoint_node ignored the final SIGINT, and nothing said where it hung
+    probe = Probe('sigusr1_probe')
+    try:
+        node = NodeProcess('setpoint_node', [], log_dir=tmp_path)
+        probe.wait_publishers('/setpoint', 1, timeout=30.0)
+        node.proc.send_signal(signal.SIGUSR1)
+        probe.spin_until(lambda: 'Thread 0x' in node.log() and 'File "' in node.log(),
+                         20.0, 'the stacks in the log')
+        log = node.log()
+        assert '_paced_once' in log or 'precise_sleep_until' in log, log   # the loop thread
+        assert node.alive()
+        assert node.stop(timeout=20.0) == 0, node.log()
+    finally:
+        probe.close()
+
+
 def test_misspelt_parameter_names_are_warned_with_the_closest(tmp_path):
     params = tmp_path / 'controller.yaml'
     params.write_text('controller_node:\n  ros__parameters:\n'

@@ -24,7 +24,6 @@ from collections import deque
 from contextlib import nullcontext
 import struct
 import threading
-import time
 from typing import Callable, Dict, List, Optional
 
 from ..analysis.latency import stamp_parts_to_ns
@@ -289,7 +288,6 @@ class TopicStats:
         self.last_malformed = ''
         self.middleware_lost = 0     # reported lost by the middleware (message_lost)
         self.writers_matched = 0     # writer matches of the subscriptions (matched events)
-        self.matched_ns = 0          # system time of the latest match (0: none seen)
         self.gaps = StampGaps()
         self.subscriptions = 0
         self._recent = deque(maxlen=int(dedup_window))
@@ -380,18 +378,14 @@ class TopicRecorder:
         """Note a (re-)subscription of ``name``: history may be delivered again."""
         self.stats[name].subscriptions += 1
 
-    def matched(self, name: str, change: int, now_ns: Optional[int] = None) -> None:
-        """Note ``change`` new writer matches of ``name``'s subscription (matched event).
+    def matched(self, name: str, change: int) -> None:
+        """Count ``change`` new writer matches of ``name``'s subscriptions (matched event).
 
-        The time of the latest one (system clock, ns) goes into the counts: a
-        volatile reader is owed the samples written after its writer matched it, and
-        what a late reader gets of older ones is the writer's history, delivered as
-        far as it still holds it.
+        Only the count is kept, not when: in a soak the recorder took the event 50 ms
+        to 1 s after the subscription's first message.
         """
         if change > 0:
-            st = self.stats[name]
-            st.writers_matched += int(change)
-            st.matched_ns = time.time_ns() if now_ns is None else int(now_ns)
+            self.stats[name].writers_matched += int(change)
 
     def offer(self, name: str, source_ns: int, data: Optional[bytes] = None,
               seq: Optional[int] = None) -> bool:
@@ -479,7 +473,7 @@ class TopicRecorder:
             if not (st.received or st.middleware_lost):
                 continue
             row = {'received': st.received, 'recorded': st.recorded,
-                   'writers_matched': st.writers_matched, 'matched_ns': st.matched_ns,
+                   'writers_matched': st.writers_matched,
                    'duplicates_skipped': st.duplicates, 'malformed_skipped': st.malformed,
                    'middleware_lost': st.middleware_lost, 'stamp_gaps': st.gaps.gaps,
                    'missing_in_gaps': st.gaps.missing, 'period_ns': st.gaps.period_ns,
@@ -503,8 +497,7 @@ class TopicRecorder:
                                ('middleware_lost', st.middleware_lost),
                                ('stamp_gaps', g.gaps), ('missing_in_gaps', g.missing),
                                ('time_base_shifts', g.time_base_shifts),
-                               ('writers_matched', st.writers_matched),
-                               ('matched_ns', st.matched_ns)):
+                               ('writers_matched', st.writers_matched)):
                 data[f'recorder.{name}.{key}'] = str(value)
         data.update(self._silence_data({n for n, st in self.stats.items() if st.received}))
         return data

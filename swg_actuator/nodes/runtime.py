@@ -8,6 +8,7 @@ loop nodes therefore use ``SingleThreadedExecutor``; ``SWG_EXECUTOR=events``
 selects the EventsExecutor where it works (e.g. a newer rclpy).
 """
 
+import faulthandler
 import os
 import re
 import signal
@@ -171,6 +172,9 @@ def run_node(factory, name, args=None, own_signals=False, schemas=None,
               file=sys.stderr, flush=True)
         return 2
     fastdds = configure_fastdds(reader_queues=reader_queues)
+    # A node that no longer answers (a thread blocked in a middleware call) can be
+    # asked where: `kill -USR1 <pid>` prints every thread's Python stack to stderr.
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         if own_signals:
             signal.signal(signal.SIGINT, _interrupt)
