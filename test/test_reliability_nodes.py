@@ -244,19 +244,24 @@ def test_node_with_own_signal_handling_stops_quietly_too(signals, tmp_path):
 
 def test_a_node_asked_with_sigusr1_prints_its_threads_stacks_and_goes_on(tmp_path):
     # a soak's setpoint_node ignored the final SIGINT, and nothing said where it hung
+    from sensor_msgs.msg import JointState
     probe = Probe('sigusr1_probe')
+    got = probe.collect(JointState, '/setpoint', lambda m: 1)
+    node = NodeProcess('setpoint_node', [], log_dir=tmp_path)
     try:
-        node = NodeProcess('setpoint_node', [], log_dir=tmp_path)
-        probe.wait_publishers('/setpoint', 1, timeout=30.0)
+        probe.spin_until(lambda: got, 30.0, 'a setpoint (the setpoint thread runs)')
         node.proc.send_signal(signal.SIGUSR1)
-        probe.spin_until(lambda: 'Thread 0x' in node.log() and 'File "' in node.log(),
-                         20.0, 'the stacks in the log')
+        # both threads' stacks, the main thread's ending at module level (written while
+        # the test reads: wait for the whole dump)
+        probe.spin_until(lambda: 'Current thread 0x' in node.log()
+                         and 'in <module>' in node.log(), 20.0, 'the stacks in the log')
         log = node.log()
-        assert '_paced_once' in log or 'precise_sleep_until' in log, log   # the loop thread
+        assert 'loop_thread.py' in log, log                      # the setpoint thread
         assert node.alive()
-        assert node.stop(timeout=20.0) == 0, node.log()
     finally:
+        code = node.stop(timeout=20.0)
         probe.close()
+    assert code == 0, node.log()
 
 
 def test_misspelt_parameter_names_are_warned_with_the_closest(tmp_path):
