@@ -100,8 +100,8 @@ def step_joints(X, P, D, S, U, L, h, stats, applied, out, peak, lowest, inside):
     need their torque-rating monitor this period: |T_g| > lowest_j (the joint's lowest
     rating, N·m) or ``inside[j]`` (the monitor is inside a rating band and must see
     the torque leave it).  One compiled call instead of four: right after a sleep, every
-    Python-level operation costs about ten times its warm cost on this machine
-    (bench/bench_robot_loop.py, docs/ros_interface.md).
+    Python-level operation costs about ten times its warm cost (measured on
+    2026-12-15 on a 2-core machine: bench/bench_robot_loop.py, docs/ros_interface.md).
     """
     advance_joints(X, P, D, S, U, L, h, stats, applied)
     joint_outputs(X, P, applied, out)

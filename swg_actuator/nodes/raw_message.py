@@ -213,8 +213,8 @@ class RawMessage:
         ``values`` (float64, one per slot in slot order, e.g. a block of columns of a
         Fortran-ordered array the caller updates in place) is read at every call: one
         NumPy copy into the message buffer instead of one ``struct.pack_into`` per
-        slot, which right after a sleep cost about 30 µs for a 6-joint JointState on
-        this machine.
+        slot, which right after a sleep cost about 30 µs for a 6-joint JointState
+        (measured on 2026-12-15 on a 2-core machine).
         """
         values = np.asarray(values)
         if values.shape != (len(self._slots),) or values.dtype != np.float64:
@@ -265,9 +265,10 @@ def parse_joint_state(data: bytes) -> JointStateView:
     """Decode a serialized sensor_msgs/JointState (CDR) without building the rosidl object.
 
     Taking a message as bytes and reading it here costs about a fifth of
-    rclpy's typed take (≈ 35 µs for a JointState on this machine), which at
-    1 kHz is several percent of a core per subscription.  Layout (XCDR1, either
-    byte order, alignment counted from the end of the 4-byte encapsulation header)::
+    rclpy's typed take (≈ 35 µs for a JointState, measured on 2026-12-13 on a
+    2-core machine), which at 1 kHz is several percent of a core per subscription.
+    Layout (XCDR1, either byte order, alignment counted from the end of the 4-byte
+    encapsulation header)::
 
         int32 sec, uint32 nanosec, string frame_id,
         string[] name, float64[] position, float64[] velocity, float64[] effort
