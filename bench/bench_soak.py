@@ -292,7 +292,6 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     rss['analyzer_killed'] = []
     cpu0 = {}
     bags, killed, kills_ns, deaths, exits, clock_steps = [], None, [], {}, {}, []
-    wall_start_ns, wall_end_ns = time.time_ns(), None
     try:
         end = time.monotonic() + 60.0
         while not probe.source_ns and time.monotonic() < end:
@@ -374,7 +373,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     seen = [published] + [np.array(got[1], dtype=np.int64) for got in read.values() if got]
     stalls = stall_figures(probe.source_ns, kills_ns, kill_every, window, probe.stamps,
                            np.unique(np.concatenate(seen)),
-                           span_ns=(wall_start_ns, wall_end_ns or time.time_ns()))
+                           span_ns=(wall_start_ns, wall_end_ns))
     slopes = {n: _slope_mib_per_h(s, warmup) for n, s in rss.items()
               if n != 'analyzer_killed'}
     long_curve = {int(t // 60): round(m, 1) for t, m in rss['analyzer_long']}
