@@ -30,7 +30,11 @@ Reports:
   scheduling): the period between consecutive writes.  The stall attributable to a
   reader's death is the worst period in the ``--window`` s after each kill, compared
   with the worst period in a window of the same length in the middle of each cycle
-  (no kill, no start-up near it): machine noise shows in both.  The worst period and
+  (no kill, no start-up near it): machine noise shows in both.  A dead reader reaches
+  the sim a second time when its lease runs out and the sim's writers drop it: the
+  probe watches the graph for that moment and the window after it counts as a death's
+  too.  Noise is not tied to the kill cycle, a death's effect is: the profile of the
+  worst period per second since the latest kill shows which.  The worst period and
   the 99th percentile are taken over the soak's span (start-up and shutdown left out),
   with the time the worst one ended; steps of the system clock against the monotonic
   clock (> 1 ms, sampled every 20 ms) are listed, as the source timestamps follow the
@@ -43,6 +47,7 @@ import argparse
 import json
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -169,7 +174,7 @@ def _bag_loss(bag, published, got=False):
 
 
 def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=None,
-                  published_ns=None, period_ns=1_000_000, span_ns=None):
+                  published_ns=None, period_ns=1_000_000, span_ns=None, removals_ns=()):
     """Return the sim's write periods around kills against windows without kills (ms).
 
     Parameters
@@ -194,6 +199,10 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
     span_ns : (int, int), optional
         System-time span of the soak: only periods ending inside it count (start-up and
         shutdown are not the soak).
+    removals_ns : sequence of int
+        System time at which each dead reader left the graph (its participant's lease
+        ran out): the sim's writers drop their proxy of it then, a second moment at
+        which a death could reach the sim's loop.
 
     Returns
     -------
@@ -201,9 +210,15 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
         ``worst_ms`` and ``worst_end_ns`` (the longest period and its end, source
         clock); ``worst_after_kill_ms`` and ``worst_baseline_ms`` (the worst period in the
         ``window_s`` after each kill, and in the ``window_s`` starting half a kill period
-        after it), per kill and overall; ``attributable_ms`` = max(0, worst after a kill
-        − worst baseline); ``periods_over_5ms``; ``p99_ms``;
-        ``probe_gaps`` and ``probe_missed`` (stamps given).
+        after it), per kill and overall, with ``after_kill_at_ms`` (when in its window
+        each worst one ended) and the medians over the windows; ``after_removal_ms``
+        (the worst period in the ``window_s`` after each removal); ``attributable_ms``
+        = max(0, worst after a kill or a removal − worst baseline); ``phase_profile``:
+        per second of the kill cycle (periods ending 0–1 s after the latest kill, ...),
+        the worst period over all cycles and the number above 5 ms, so that anything a
+        death does at a fixed delay shows in one row and noise spreads over all;
+        ``periods_over_5ms``; ``p99_ms``; ``probe_gaps`` and ``probe_missed`` (stamps
+        given).
     """
     src = np.asarray(source_ns, dtype=np.int64)
     if len(src) < 2:
@@ -231,21 +246,53 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
         return extra
 
     def worst(t0_ns):
+        """(worst period, ms after t0 that it ended) in the window from t0."""
         a, b = np.searchsorted(end, [t0_ns, t0_ns + int(window_s * 1e9)])
-        return float(period[a:b].max()) if b > a else float('nan')
+        if b <= a:
+            return float('nan'), float('nan')
+        i = a + int(np.argmax(period[a:b]))
+        return float(period[i]), (int(end[i]) - t0_ns) * 1e-6
+
+    def top(xs):
+        xs = [x for x in xs if x == x]
+        return (max(xs), float(np.median(xs))) if xs else (float('nan'), float('nan'))
     after = [worst(k) for k in kills_ns]
-    base = [worst(k + int(kill_every_s * 0.5e9)) for k in kills_ns]
-    after_f = [x for x in after if x == x]
-    base_f = [x for x in base if x == x]
-    wa = max(after_f) if after_f else float('nan')
-    wb = max(base_f) if base_f else float('nan')
+    base = [worst(k + int(kill_every_s * 0.5e9))[0] for k in kills_ns]
+    removed = [worst(r)[0] for r in removals_ns]
+    wa, ma = top([w for w, _ in after])
+    wb, mb = top(base)
+    wr, _ = top(removed)
+    death = max((w for w in (wa, wr) if w == w), default=float('nan'))
     return {'worst_ms': float(period.max()), 'worst_end_ns': int(end[np.argmax(period)]),
             'p99_ms': float(np.percentile(period, 99)),
             'periods_over_5ms': int(np.sum(period > 5.0)),
             'worst_after_kill_ms': wa, 'worst_baseline_ms': wb,
-            'attributable_ms': max(0.0, wa - wb) if wa == wa and wb == wb else float('nan'),
-            'after_kill_ms': [round(x, 3) for x in after],
-            'baseline_ms': [round(x, 3) for x in base], **extra}
+            'worst_after_removal_ms': wr,
+            'median_after_kill_ms': ma, 'median_baseline_ms': mb,
+            'attributable_ms': (max(0.0, death - wb) if death == death and wb == wb
+                                else float('nan')),
+            'after_kill_ms': [round(w, 3) for w, _ in after],
+            'after_kill_at_ms': [round(t, 1) for _, t in after],
+            'baseline_ms': [round(x, 3) for x in base],
+            'after_removal_ms': [round(x, 3) for x in removed],
+            'phase_profile': _phase_profile(period, end, kills_ns, kill_every_s), **extra}
+
+
+def _phase_profile(period, end, kills_ns, kill_every_s):
+    """Per second since the latest kill: the worst period (ms) and how many exceed 5 ms."""
+    kills = np.sort(np.asarray(kills_ns, dtype=np.int64))
+    if not len(kills):
+        return []
+    k = np.searchsorted(kills, end, 'right') - 1          # the latest kill before each end
+    ok = k >= 0
+    second = ((end[ok] - kills[k[ok]]) // 1_000_000_000).astype(int)
+    p = period[ok]
+    rows = []
+    for s in range(int(np.ceil(kill_every_s))):
+        here = p[second == s]
+        rows.append({'second': s, 'worst_ms': round(float(here.max()), 3) if len(here) else None,
+                     'over_5ms': int(np.sum(here > 5.0))})
+    return rows
 
 
 class _Probe:
@@ -292,6 +339,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     rss['analyzer_killed'] = []
     cpu0 = {}
     bags, killed, kills_ns, deaths, exits, clock_steps = [], None, [], {}, {}, []
+    removals_ns, readers = [], None
     try:
         end = time.monotonic() + 60.0
         while not probe.source_ns and time.monotonic() < end:
@@ -322,6 +370,12 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
                 killed = None
                 next_start = now + restart_delay
                 next_kill = float('inf')
+            # A dead reader leaves the graph when its lease runs out (rmw's graph cache,
+            # filled by the middleware's discovery thread: no spinning needed).
+            n_readers = node.count_subscribers('/joint_states')
+            if readers is not None and n_readers < readers and kills_ns:
+                removals_ns.append(time.time_ns())
+            readers = n_readers
             offset = time.time_ns() - time.monotonic_ns()
             if abs(offset - clock_offset) > 1_000_000:
                 clock_steps.append((round(now - t_start, 3), (offset - clock_offset) / 1e6))
@@ -373,24 +427,73 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     seen = [published] + [np.array(got[1], dtype=np.int64) for got in read.values() if got]
     stalls = stall_figures(probe.source_ns, kills_ns, kill_every, window, probe.stamps,
                            np.unique(np.concatenate(seen)),
-                           span_ns=(wall_start_ns, wall_end_ns))
+                           span_ns=(wall_start_ns, wall_end_ns), removals_ns=removals_ns)
     slopes = {n: _slope_mib_per_h(s, warmup) for n, s in rss.items()
               if n != 'analyzer_killed'}
     long_curve = {int(t // 60): round(m, 1) for t, m in rss['analyzer_long']}
     return {'duration_s': duration, 'kill_every_s': kill_every, 'kills': len(kills_ns),
+            'window_s': window,
             'split_duration_s': split_duration, 'probe_states': len(probe.source_ns),
             'loop_deaths': deaths, 'exit_codes': exits, 'tracebacks': text.count('Traceback'),
             'sim_stalls': stalls,
             'worst_period_at_s': ((stalls['worst_end_ns'] - wall_start_ns) * 1e-9
                                   if stalls.get('worst_end_ns') else None),
             'clock_steps_ms': clock_steps,
+            'reader_left_graph_after_kill_s': _removal_delays(kills_ns, removals_ns),
             'memory_slope_mib_per_h': slopes,
             'analyzer_long_rss_mib_per_minute': long_curve,
+            'analyzer_long_rss_rises': _rss_rises(rss['analyzer_long'], kills_ns,
+                                                  wall_start_ns, kill_every),
+            'command_timeouts': _command_timeouts(text, wall_start_ns, wall_end_ns),
             'cpu_percent': {n: round(c, 1) for n, c in cpu.items()},
             'bag_long': _bag_loss(long_bag, published, read[long_bag]),
             'bags_killed': [b for b in (_bag_loss(b, published, read[b]) for b in bags)
                             if b is not None],
             'out_dir': str(out)}
+
+
+def _command_timeouts(text, start_ns, end_ns):
+    """Return the times (s into the soak) of sim_node's command timeouts during the soak.
+
+    The controller runs all along, so each one is a timeout in normal operation (the
+    one at the final shutdown, after ``end_ns``, is left out).
+    """
+    out = []
+    for m in re.finditer(r'\[WARN\] \[(\d+)\.(\d{9})\] \[sim_node\]: no command for', text):
+        t = int(m.group(1)) * 1_000_000_000 + int(m.group(2))
+        if start_ns <= t <= end_ns:
+            out.append(round((t - start_ns) * 1e-9, 2))
+    return out
+
+
+def _rss_rises(samples, kills_ns, start_ns, kill_every_s):
+    """Where in the kill cycle analyzer_long's RSS rose: MiB per 5 s phase bin.
+
+    ``samples`` are (s into the soak, MiB) every 5 s.  A rise that a death or a restart
+    causes (the middleware learning or dropping a participant) falls in the same bins
+    of every cycle; a creep of the recorder's own spreads over all of them.
+    """
+    kills = np.sort((np.asarray(kills_ns, dtype=np.int64) - start_ns) / 1e9)
+    bins = np.zeros(max(1, int(np.ceil(kill_every_s / 5.0))))
+    pts = [(t, m) for t, m in samples if m == m]
+    for (t0, m0), (t1, m1) in zip(pts, pts[1:]):
+        k = np.searchsorted(kills, t1, 'right') - 1
+        if k < 0 or m1 <= m0:
+            continue
+        b = min(int((t1 - kills[k]) // 5.0), len(bins) - 1)
+        bins[b] += m1 - m0
+    return {f'{5 * i}-{5 * i + 5}s': round(float(v), 2) for i, v in enumerate(bins)}
+
+
+def _removal_delays(kills_ns, removals_ns):
+    """Seconds from each removal's latest kill to the removal."""
+    kills = np.sort(np.asarray(kills_ns, dtype=np.int64))
+    out = []
+    for r in removals_ns:
+        k = np.searchsorted(kills, r, 'right') - 1
+        if k >= 0:
+            out.append(round((r - int(kills[k])) * 1e-9, 2))
+    return out
 
 
 #: The loop's 1 kHz topics, recorded by both analyzers (analyzer_node's default topics).
@@ -457,9 +560,27 @@ def summary(res):
                      + f", p99 {s['p99_ms']:.3f}"
                      f" ms; after a kill {s['worst_after_kill_ms']:.2f} ms vs baseline "
                      f"{s['worst_baseline_ms']:.2f} ms: attributable "
-                     f"{s['attributable_ms']:.2f} ms; the probe missed "
+                     f"{s['attributable_ms']:.2f} ms (medians {s['median_after_kill_ms']:.2f}"
+                     f" vs {s['median_baseline_ms']:.2f} ms); the probe missed "
                      f"{s.get('probe_missed', 0)} states in {s.get('probe_gaps', 0)} gaps "
                      "(others recorded them: no stall)")
+        delays = res.get('reader_left_graph_after_kill_s') or []
+        if delays:
+            lines.append(f'dead readers left the graph {len(delays)} times, median '
+                         f'{float(np.median(delays)):.1f} s after the kill; worst period in '
+                         f"the {res.get('window_s', 1.0):g} s after: "
+                         f"{s.get('worst_after_removal_ms', float('nan')):.2f} ms")
+        busy = [r for r in s.get('phase_profile') or [] if r['over_5ms']]
+        lines.append('periods > 5 ms by second since the latest kill: '
+                     + (', '.join(f"{r['second']}s {r['over_5ms']} (worst {r['worst_ms']:.1f})"
+                                  for r in busy) or 'none'))
+    timeouts = res.get('command_timeouts') or []
+    lines.append(f'sim_node command timeouts during the soak: {len(timeouts)}'
+                 + (f" (at {', '.join(f'{t:.0f}' for t in timeouts[:10])} s)" if timeouts else ''))
+    rises = res.get('analyzer_long_rss_rises')
+    if rises:
+        lines.append('analyzer_long RSS rises (MiB) by time since the latest kill: '
+                     + ', '.join(f'{k} {v:.1f}' for k, v in rises.items()))
     lines.append('memory slope MiB/h: ' + ', '.join(
         f'{n} {v:+.1f}' for n, v in res['memory_slope_mib_per_h'].items()))
     lines.append('CPU %: ' + ', '.join(f'{n} {v}' for n, v in res['cpu_percent'].items()))

@@ -8,7 +8,8 @@ import numpy as np
 from swg_actuator.bag.writer import BagWriter
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
-from bench_soak import _bag_loss, silent_topics, stall_figures, summary  # noqa: E402
+from bench_soak import (_bag_loss, _command_timeouts, _rss_rises, silent_topics,  # noqa: E402
+                        stall_figures, summary)
 
 MS = 1_000_000
 
@@ -81,3 +82,49 @@ def test_a_writer_that_stopped_and_a_node_deaf_to_sigint_are_named(tmp_path):
     res['clock_steps_ms'] = [(1234.5, 11488.0)]
     assert ('system clock steps > 1 ms against the monotonic clock: 1 (first at 1234.5 s: '
             '+11488.0 ms)') in summary(res)
+
+
+def test_a_stall_at_a_fixed_delay_after_each_death_stands_out_of_the_noise():
+    # 12 kills, 10 s apart: the sim stalls 12 ms 0.3 s after each kill and 9 ms 0.5 s
+    # after each dead reader left the graph (6.2 s after its kill); four noise stalls of
+    # 20 ms fall at other seconds of four cycles
+    n = 130_000
+    stamps = np.arange(n, dtype=np.int64) * MS
+    src = 10**12 + stamps
+    kills = [10**12 + (1000 + 10_000 * k) * MS for k in range(12)]
+    removals = [k + 6200 * MS for k in kills]
+    delay = np.zeros(n, dtype=np.int64)
+
+    def stall(at_ns, ms):
+        i = int((at_ns - 10**12) // MS)
+        delay[i:i + ms] = (ms - np.arange(ms)) * MS       # the owed states go out at once
+    for k, r in zip(kills, removals):
+        stall(k + 300 * MS, 12)
+        stall(r + 500 * MS, 9)
+    for c, second in zip((2, 5, 8, 10), (2, 3, 8, 9)):
+        stall(kills[c] + int(second * 1000 + 400) * MS, 20)
+    figures = stall_figures(src + delay, kills, 10.0, 1.0, stamps, removals_ns=removals)
+    rows = {r['second']: r for r in figures['phase_profile']}
+    assert rows[0]['over_5ms'] == 12 and 12.0 < rows[0]['worst_ms'] < 13.1
+    assert rows[6]['over_5ms'] == 12 and 9.0 < rows[6]['worst_ms'] < 10.1
+    assert sum(r['over_5ms'] for r in rows.values()) == 24 + 4
+    assert all(300 <= t <= 313 for t in figures['after_kill_at_ms'])  # the owed burst
+    assert 9.0 < figures['worst_after_removal_ms'] < 10.1
+    assert 12.0 < figures['median_after_kill_ms'] < 13.1
+    # the baseline windows (5–6 s after each kill) hold no stall here
+    assert figures['worst_baseline_ms'] < 1.01
+    assert 11.0 < figures['attributable_ms'] < 12.1
+
+
+def test_command_timeouts_in_normal_operation_and_where_memory_rose_are_reported():
+    log = ('[WARN] [1000.500000000] [sim_node]: no command for 0.1 s: motor torque 0\n'
+           '[INFO] [1001.000000000] [sim_node]: commands received: control resumed\n'
+           '[WARN] [1010.250000000] [sim_node]: no command for 0.1 s: motor torque 0\n')
+    # the second is the final shutdown's (the controller stopped first): not counted
+    assert _command_timeouts(log, 1000 * 10**9, 1005 * 10**9) == [0.5]
+    # RSS every 5 s; kills at 0, 30, 60 s: each rise 5-10 s after a kill is the kill's
+    samples = [(t, 100.0 + 0.5 * sum(1 for k in (0, 30, 60) if t >= k + 10)
+                + (0.2 if t >= 47 else 0.0)) for t in range(0, 90, 5)]
+    rises = _rss_rises(samples, [s_ * 10**9 for s_ in (0, 30, 60)], 0, 30.0)
+    assert rises == {'0-5s': 0.0, '5-10s': 0.0, '10-15s': 1.5, '15-20s': 0.0,
+                     '20-25s': 0.2, '25-30s': 0.0}

@@ -180,3 +180,27 @@ def test_a_lead_of_a_whole_period_is_refused_naming_the_period():
     with pytest.raises(ParameterError, match=r'^publish_lead = 0.0005 refused: must be '
                                              r'shorter than the period 1/rate = 0.0005 s$'):
         check_sim_runtime(dict(values, publish_lead=5.0e-4))
+
+
+def test_a_freeze_of_the_whole_machine_does_not_drop_the_torque(monkeypatch):
+    # the sim woke 130 ms late with no new command (the controller was frozen too):
+    # the catch-up after it used to integrate with torque 0
+    loop, fake = _timed_loop(monkeypatch, lead_ns=0)
+    plant = loop.plant
+    plant.commands.queue = [Msg(0, 2.0)]
+    for _ in range(5):
+        loop.realtime_once()
+    fake.late = 130 * MS                    # this wake-up comes 130 ms late
+    loop.realtime_once()
+    fake.late = 0
+    assert plant.timeouts == 0 and loop.watch.counts['loop_freezes'] == 1
+    plant.commands.queue = [Msg(0, 2.5)]    # the controller's next command
+    loop.realtime_once()
+    assert plant.held == 2.5 and plant.timeouts == 0
+    # a controller gone for good is still caught 0.1 s after the loop runs again
+    for _ in range(99):
+        loop.realtime_once()
+    assert plant.timeouts == 0
+    for _ in range(3):
+        loop.realtime_once()
+    assert plant.timeouts == 1 and plant.held == 0.0

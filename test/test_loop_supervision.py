@@ -83,3 +83,30 @@ def test_loop_monitor_reports_a_stuck_loop_as_error_where_steps_are_due():
     m.report(2.0, 600, clock, (0, 0, 0), True)
     assert m.report(2.1, 600, clock, (0, 0, 0), True)[0] == OK
     assert m.report(2.5, 700, clock, (0, 0, 0), True)[0] == OK
+
+
+def test_a_freeze_of_the_loop_itself_does_not_age_the_command():
+    # every 120 s the test machine froze for 100-132 ms: sim_node then woke with a
+    # command 130 ms old (the controller had been frozen too) and dropped the torque to 0
+    w = CommandWatch(0.1, lockstep=False, resend=True)
+    ms = S // 1000
+    w.accepted(1000 * ms)
+    w.passed(1000 * ms, ms)
+    w.passed(1131 * ms, ms)                       # away 130 ms beyond its period
+    assert not w.expired(1131 * ms) and w.counts['loop_freezes'] == 1
+    assert not w.expired(1230 * ms)               # 99 ms of watching
+    assert w.expired(1232 * ms)                   # a controller that went away is caught
+    assert w.message(1232 * ms, 0.0, 'torque 0') == 'command timeout (0.232 s old): torque 0'
+    # gaps of less than half the timeout beyond the period (load, catch-up) still age it
+    w = CommandWatch(0.1, lockstep=False, resend=True)
+    w.accepted(0)
+    for t in range(0, 121, 40):
+        w.passed(t * ms, ms)
+    assert w.counts['loop_freezes'] == 0 and w.expired(120 * ms)
+    # a command ends the credit: the next one ages from its own arrival
+    w = CommandWatch(0.1, lockstep=False, resend=True)
+    w.accepted(0)
+    w.passed(0, ms)
+    w.passed(200 * ms, ms)
+    w.accepted(201 * ms)
+    assert w.away_ns == 0 and w.expired(302 * ms)

@@ -40,11 +40,14 @@ class CommandWatch:
         self.lockstep = lockstep
         self.resend = resend
         self.command_ns = None          # steady time of the last accepted command
+        self.away_ns = 0                # time since then that the loop itself was away
+        self.pass_ns = None             # steady time of the loop's latest pass
         self.timed_out = True           # no command yet
         self.answered = False
         self.waiting_since_ns = 0
         self.counts: Dict[str, int] = dict(rejected_commands=0, stale_commands=0,
-                                           resent_states=0, held_steps=0)
+                                           resent_states=0, held_steps=0,
+                                           loop_freezes=0)   # passes after being away
 
     # -- commands -----------------------------------------------------------------------
     def offer(self, answers_this_state: bool = True) -> bool:
@@ -63,6 +66,7 @@ class CommandWatch:
     def accepted(self, now_ns: int) -> bool:
         """Record an accepted command; return True if it ends a timeout."""
         self.command_ns = now_ns
+        self.away_ns = 0
         resumed = self.timed_out
         self.timed_out = False
         return resumed
@@ -71,11 +75,35 @@ class CommandWatch:
         """Count an undecodable or unusable command."""
         self.counts['rejected_commands'] += 1
 
+    def passed(self, now_ns: int, period_ns: int) -> None:
+        """Note a pass of the loop; time it was away beyond half the timeout does not age.
+
+        A command's age counts the time the loop watched for the next one.  When the
+        gap since the loop's previous pass exceeds its period by more than
+        ``timeout / 2``, the loop itself was stopped: a freeze of the machine stops the
+        controller as well (the 2-core test machine freezes for 100–132 ms every 120 s,
+        seen by a bare sleep loop on 2026-12-15), and its next command cannot be on
+        time.  Without this, each such freeze dropped the motor torque to 0 for the
+        catch-up after it.  Shorter gaps (load, a catch-up burst) age the command as
+        usual, so a loop that is merely behind still times out; a controller that went
+        away during a freeze is caught ``timeout`` after the loop runs again.
+        """
+        if self.pass_ns is not None:
+            away = now_ns - self.pass_ns - period_ns
+            if away * 1e-9 > 0.5 * self.timeout:
+                self.away_ns += away
+                self.counts['loop_freezes'] += 1
+        self.pass_ns = now_ns
+
     def expired(self, now_ns: int) -> bool:
-        """Return True when the last command has just become older than the timeout."""
+        """Return True when the last command has just become older than the timeout.
+
+        The age is ``now − t_command − away`` (see :meth:`passed`).
+        """
         if self.timed_out:
             return False
-        if self.command_ns is None or (now_ns - self.command_ns) * 1e-9 > self.timeout:
+        if (self.command_ns is None
+                or (now_ns - self.command_ns - self.away_ns) * 1e-9 > self.timeout):
             self.timed_out = True
             return True
         return False
