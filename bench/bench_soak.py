@@ -71,6 +71,21 @@ from swg_actuator.nodes.recorder_loop import RecorderLoop  # noqa: E402
 
 __all__ = ['main', 'run', 'stall_figures', 'silent_topics', 'LOOP_TOPICS']
 
+#: A bare process that sleeps 1 ms at a time and prints each wake-up more than 2 ms late
+#: ("<system ns> <late ns>"): the machine's own stalls, which every process shares
+#: (the 2-core test machine freezes for 30–160 ms every 120 s, a multiple of the kill
+#: period, so such a freeze falls at the same second of every fourth cycle).
+WITNESS = '''
+import sys, time
+last = time.monotonic_ns()
+while True:
+    time.sleep(0.001)
+    now = time.monotonic_ns()
+    if now - last > 3_000_000:
+        print(time.time_ns(), now - last - 1_000_000, flush=True)
+    last = now
+'''
+
 _PAGE = os.sysconf('SC_PAGE_SIZE')
 _TICK = os.sysconf('SC_CLK_TCK')
 
@@ -174,7 +189,8 @@ def _bag_loss(bag, published, got=False):
 
 
 def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=None,
-                  published_ns=None, period_ns=1_000_000, span_ns=None, removals_ns=()):
+                  published_ns=None, period_ns=1_000_000, span_ns=None, removals_ns=(),
+                  witness=()):
     """Return the sim's write periods around kills against windows without kills (ms).
 
     Parameters
@@ -203,6 +219,11 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
         System time at which each dead reader left the graph (its participant's lease
         ran out): the sim's writers drop their proxy of it then, a second moment at
         which a death could reach the sim's loop.
+    witness : sequence of (int, int)
+        (end, length) in ns of each stall of a bare sleep loop in a process of its own
+        (:data:`WITNESS`): what the machine did to every process.  A sim period that
+        shares at least half of its excess over ``period_ns`` with one is the
+        machine's; the ``*_own`` figures leave those out.
 
     Returns
     -------
@@ -218,7 +239,9 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
         the worst period over all cycles and the number above 5 ms, so that anything a
         death does at a fixed delay shows in one row and noise spreads over all;
         ``periods_over_5ms``; ``p99_ms``; ``probe_gaps`` and ``probe_missed`` (stamps
-        given).
+        given); with a witness, ``worst_after_kill_own_ms``, ``worst_baseline_own_ms``,
+        ``attributable_own_ms`` (the same without the machine's periods) and
+        ``periods_over_5ms_shared`` (how many the witness saw too).
     """
     src = np.asarray(source_ns, dtype=np.int64)
     if len(src) < 2:
@@ -244,13 +267,17 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
         period, end = period[inside_span], end[inside_span]
     if not len(period):
         return extra
+    shared = _shared_with(period, end, witness, period_ns)
 
-    def worst(t0_ns):
+    def worst(t0_ns, own=False):
         """(worst period, ms after t0 that it ended) in the window from t0."""
         a, b = np.searchsorted(end, [t0_ns, t0_ns + int(window_s * 1e9)])
+        p = np.where(shared[a:b], 0.0, period[a:b]) if own else period[a:b]
         if b <= a:
             return float('nan'), float('nan')
-        i = a + int(np.argmax(period[a:b]))
+        i = a + int(np.argmax(p))
+        if own:
+            return float(p[i - a]), (int(end[i]) - t0_ns) * 1e-6
         return float(period[i]), (int(end[i]) - t0_ns) * 1e-6
 
     def top(xs):
@@ -263,6 +290,18 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
     wb, mb = top(base)
     wr, _ = top(removed)
     death = max((w for w in (wa, wr) if w == w), default=float('nan'))
+    if len(witness):
+        wa_own, _ = top([worst(k, True)[0] for k in kills_ns])
+        wr_own, _ = top([worst(r, True)[0] for r in removals_ns])
+        wb_own, _ = top([worst(k + int(kill_every_s * 0.5e9), True)[0] for k in kills_ns])
+        death_own = max((w for w in (wa_own, wr_own) if w == w), default=float('nan'))
+        extra.update(
+            worst_after_kill_own_ms=wa_own, worst_after_removal_own_ms=wr_own,
+            worst_baseline_own_ms=wb_own,
+            attributable_own_ms=(max(0.0, death_own - wb_own)
+                                 if death_own == death_own and wb_own == wb_own
+                                 else float('nan')),
+            periods_over_5ms_shared=int(np.sum(shared & (period > 5.0))))
     return {'worst_ms': float(period.max()), 'worst_end_ns': int(end[np.argmax(period)]),
             'p99_ms': float(np.percentile(period, 99)),
             'periods_over_5ms': int(np.sum(period > 5.0)),
@@ -276,6 +315,27 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
             'baseline_ms': [round(x, 3) for x in base],
             'after_removal_ms': [round(x, 3) for x in removed],
             'phase_profile': _phase_profile(period, end, kills_ns, kill_every_s), **extra}
+
+
+def _shared_with(period, end, witness, period_ns):
+    """Mask of the periods (ms, ending at ``end`` ns) that a witness stall mostly covers."""
+    shared = np.zeros(len(period), dtype=bool)
+    w = np.asarray(witness, dtype=np.int64).reshape(-1, 2)
+    if not len(w):
+        return shared
+    w_end, w_start = w[:, 0], w[:, 0] - w[:, 1]
+    order = np.argsort(w_end)
+    w_end, w_start = w_end[order], w_start[order]
+    for i in np.flatnonzero(period * 1e6 > 2 * period_ns):    # only stalls can be shared
+        e = int(end[i])
+        s_ = e - int(period[i] * 1e6)
+        j = np.searchsorted(w_end, s_, 'left')           # witness stalls ending after s_
+        overlap = 0
+        while j < len(w_end) and w_start[j] < e:
+            overlap = max(overlap, min(e, w_end[j]) - max(s_, w_start[j]))
+            j += 1
+        shared[i] = overlap >= 0.5 * (period[i] * 1e6 - period_ns)
+    return shared
 
 
 def _phase_profile(period, end, kills_ns, kill_every_s):
@@ -328,6 +388,8 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     node = rclpy.create_node('soak_probe', context=ctx)
     probe = _Probe(node)
     probe.loop.start()
+    witness_file = open(out / 'witness.txt', 'w')
+    witness = subprocess.Popen([sys.executable, '-c', WITNESS], stdout=witness_file)
     procs = {'sim_node': _start('sim_node', ['-p', 'rate:=1000.0'], env, log),
              'controller_node': _start('controller_node', [], env, log),
              'setpoint_node': _start('setpoint_node', ['-p', 'amplitude:=0.05'], env, log)}
@@ -418,6 +480,9 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
                 p.send_signal(signal.SIGUSR1)
                 time.sleep(1.0)
                 p.kill()
+        witness.kill()
+        witness.wait()
+        witness_file.close()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         log.close()
@@ -425,9 +490,11 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     published = np.unique(np.array(probe.stamps, dtype=np.int64))
     read = {b: _read_states(b) for b in [long_bag] + bags}    # each bag once
     seen = [published] + [np.array(got[1], dtype=np.int64) for got in read.values() if got]
+    witness_stalls = _witness_stalls(out / 'witness.txt')
     stalls = stall_figures(probe.source_ns, kills_ns, kill_every, window, probe.stamps,
                            np.unique(np.concatenate(seen)),
-                           span_ns=(wall_start_ns, wall_end_ns), removals_ns=removals_ns)
+                           span_ns=(wall_start_ns, wall_end_ns), removals_ns=removals_ns,
+                           witness=witness_stalls)
     slopes = {n: _slope_mib_per_h(s, warmup) for n, s in rss.items()
               if n != 'analyzer_killed'}
     long_curve = {int(t // 60): round(m, 1) for t, m in rss['analyzer_long']}
@@ -439,6 +506,9 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             'worst_period_at_s': ((stalls['worst_end_ns'] - wall_start_ns) * 1e-9
                                   if stalls.get('worst_end_ns') else None),
             'clock_steps_ms': clock_steps,
+            'machine_stalls_over_50ms': [
+                (round((e - wall_start_ns) * 1e-9, 2), round(n * 1e-6, 1))
+                for e, n in witness_stalls if n > 50_000_000 and e >= wall_start_ns],
             'reader_left_graph_after_kill_s': _removal_delays(kills_ns, removals_ns),
             'memory_slope_mib_per_h': slopes,
             'analyzer_long_rss_mib_per_minute': long_curve,
@@ -450,6 +520,16 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             'bags_killed': [b for b in (_bag_loss(b, published, read[b]) for b in bags)
                             if b is not None],
             'out_dir': str(out)}
+
+
+def _witness_stalls(path):
+    """Return the witness's stalls as (end, length) ns pairs (see :data:`WITNESS`)."""
+    rows = []
+    for line in Path(path).read_text().splitlines():
+        parts = line.split()
+        if len(parts) == 2 and parts[0].isdigit() and parts[1].isdigit():
+            rows.append((int(parts[0]), int(parts[1])))
+    return rows
 
 
 def _command_timeouts(text, start_ns, end_ns):
@@ -545,10 +625,13 @@ def summary(res):
                     (r.get('recorder_missing') or 0) == r['missing_in_bag'])
         empty = [r for r in rows if not r.get('states')]
         said = sum(1 for r in empty if r.get('recorder_silent_s'))
+        lost = [int(r.get('recorder_lost_total') or 0) for r in rows]
         lines.append(f'{label}: {len(rows)} bags, {states} states, missing inside '
                      f'{miss} ({bad} bags), recorder counted {rec} (exact in {exact} of '
                      f'{len(rows)} bags); {len(empty)} bags without any state, '
-                     f'{said} of them saying for how long joint_states was silent')
+                     f'{said} of them saying for how long joint_states was silent; '
+                     f'lost on all topics by the recorder\'s count {sum(lost)} '
+                     f'({sum(1 for n in lost if n)} bags)')
     steps = res.get('clock_steps_ms') or []
     lines.append(f'system clock steps > 1 ms against the monotonic clock: {len(steps)}'
                  + (f' (first at {steps[0][0]:.1f} s: {steps[0][1]:+.1f} ms)' if steps else ''))
@@ -564,6 +647,13 @@ def summary(res):
                      f" vs {s['median_baseline_ms']:.2f} ms); the probe missed "
                      f"{s.get('probe_missed', 0)} states in {s.get('probe_gaps', 0)} gaps "
                      "(others recorded them: no stall)")
+        if 'attributable_own_ms' in s:
+            lines.append(f"without the periods a bare process stalled in too (the machine's; "
+                         f"{s['periods_over_5ms_shared']} of {s['periods_over_5ms']} above "
+                         f"5 ms): after a kill {s['worst_after_kill_own_ms']:.2f} ms, after "
+                         f"a dead reader left the graph {s['worst_after_removal_own_ms']:.2f}"
+                         f" ms, baseline {s['worst_baseline_own_ms']:.2f} ms: attributable "
+                         f"{s['attributable_own_ms']:.2f} ms")
         delays = res.get('reader_left_graph_after_kill_s') or []
         if delays:
             lines.append(f'dead readers left the graph {len(delays)} times, median '
@@ -574,6 +664,11 @@ def summary(res):
         lines.append('periods > 5 ms by second since the latest kill: '
                      + (', '.join(f"{r['second']}s {r['over_5ms']} (worst {r['worst_ms']:.1f})"
                                   for r in busy) or 'none'))
+    machine = res.get('machine_stalls_over_50ms') or []
+    if 'machine_stalls_over_50ms' in res:
+        lines.append(f'a bare process stalled more than 50 ms {len(machine)} times'
+                     + (f" (at {', '.join(f'{t:.0f} s {ms:.0f} ms' for t, ms in machine[:8])})"
+                        if machine else ''))
     timeouts = res.get('command_timeouts') or []
     lines.append(f'sim_node command timeouts during the soak: {len(timeouts)}'
                  + (f" (at {', '.join(f'{t:.0f}' for t in timeouts[:10])} s)" if timeouts else ''))

@@ -114,6 +114,22 @@ def test_a_stall_at_a_fixed_delay_after_each_death_stands_out_of_the_noise():
     # the baseline windows (5–6 s after each kill) hold no stall here
     assert figures['worst_baseline_ms'] < 1.01
     assert 11.0 < figures['attributable_ms'] < 12.1
+    # a bare process stalled with the four noise stalls: those are the machine's
+    witness = [(kills[c] + int(second * 1000 + 400 + 20) * MS, 20 * MS)
+               for c, second in zip((2, 5, 8, 10), (2, 3, 8, 9))]
+    figures = stall_figures(src + delay, kills, 10.0, 1.0, stamps, removals_ns=removals,
+                            witness=witness)
+    assert figures['periods_over_5ms_shared'] == 4
+    assert 11.0 < figures['attributable_own_ms'] < 12.1
+    # and with each death's stall too: nothing is left to the deaths
+    witness += [(k + 312 * MS, 12 * MS) for k in kills]
+    witness += [(r + 509 * MS, 9 * MS) for r in removals]
+    figures = stall_figures(src + delay, kills, 10.0, 1.0, stamps, removals_ns=removals,
+                            witness=witness)
+    assert figures['periods_over_5ms_shared'] == 28
+    assert figures['worst_after_kill_own_ms'] < 1.01
+    assert figures['attributable_own_ms'] < 0.02
+    assert 11.0 < figures['attributable_ms'] < 12.1     # the raw figure is kept
 
 
 def test_command_timeouts_in_normal_operation_and_where_memory_rose_are_reported():
