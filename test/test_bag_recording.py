@@ -8,7 +8,8 @@ import yaml
 
 from swg_actuator.bag.reader import BagReader
 from swg_actuator.bag.recording import (DEFAULT_RECORDED_TOPICS, has_stamp, header_stamp_ns,
-                                        LOOP_TOPIC_TYPES, StampGaps, TopicRecorder)
+                                        LOOP_TOPIC_TYPES, SequenceGaps, StampGaps,
+                                        TopicRecorder)
 from swg_actuator.bag.writer import BagWriter
 from swg_actuator.stamps import ns_to_stamp_parts
 
@@ -290,3 +291,48 @@ def test_publication_sequence_numbers_tell_a_time_base_shift_from_a_loss(seq_ste
     g = rec.stats['/js'].gaps
     assert g.missing == missing
     assert g.time_base_shifts == (1 if missing == 0 else 0)
+
+
+def test_a_late_joiner_counts_what_its_writer_skipped_not_what_came_before_it():
+    # a recorder restarted beside a running loop reported 5-35 samples lost per topic
+    # (Fast DDS's message_lost for a volatile late joiner: the samples published before
+    # it matched), while the long-lived recorder held every message of its span
+    rec = TopicRecorder(None)
+    rec.add('/setpoint', JS)                  # stamped off grid: no stamp-gap count
+    rec.matched('/setpoint', 1)
+    rec.lost('/setpoint', 14)                 # reported as the reader matched
+    for n in range(5001, 5101):
+        if n in (5040, 5041, 5042):
+            continue                          # lost on the way
+        rec.offer('/setpoint', n * MS + 1, seq=n)
+        rec.record('/setpoint', stamped(n * 1_003_000), n * MS, n * MS + 1, seq=n)
+    st = rec.stats['/setpoint']
+    assert (st.sequence.missing, st.middleware_lost) == (3, 14)
+    assert rec.lost_total() == 3
+    row = rec.summary()['/setpoint']
+    assert (row['missing_in_sequence'], row['middleware_lost']) == (3, 14)
+    # a malformed message has its number: it is counted once, as malformed
+    rec.offer('/setpoint', 6000 * MS, seq=5101)
+    rec.reject('/setpoint', 'failed to deserialize ROS message')
+    rec.offer('/setpoint', 6001 * MS, seq=5102)
+    assert rec.lost_total() == 3 + 1
+    # a second writer interleaves its numbers: the middleware's count is used instead
+    rec.matched('/setpoint', 1)
+    rec.offer('/setpoint', 6002 * MS, seq=17)
+    assert not st.sequence.valid and rec.lost_total() == 14 + 1
+    assert rec.summary()['/setpoint']['missing_in_sequence'] == -1
+
+
+def test_sequence_numbers_restart_with_a_restarted_writer_and_ignore_history():
+    g = SequenceGaps(restart=100)
+    for n in (900, 901, 903):
+        g.add(n)
+    for n in range(850, 904):                 # history delivered again: nothing changes
+        g.add(n)
+    assert (g.missing, g.newest) == (1, 903)
+    for n in (1, 2, 4):                       # the writer restarted, numbering from 1
+        g.add(n)
+    assert (g.missing, g.newest) == (2, 4)
+    g.add(None)                               # a message without a number: no count
+    assert g.valid
+    assert not SequenceGaps().valid           # nothing numbered yet: not a count

@@ -11,6 +11,10 @@ decides and counts:
   new and recorded.
 * **malformed messages** – data the node could not decode is not written (a strict
   reader such as ``rosbags`` would refuse the whole topic) and counted with the reason.
+* **sequence gaps** – a writer numbers its samples (DDS publication sequence numbers,
+  in rclpy's message info); between two messages taken one after the other, the
+  numbers skipped were published and not received.  Counted from the first message
+  taken, while the topic has one writer (see :class:`SequenceGaps`).
 * **stamp gaps** – on a topic with a header stamp at a steady rate, the nominal period
   p is learned from the first deltas; a delta Δ > 1.5 p between consecutive stamps is
   a gap of ``round(Δ / p) − 1`` missing messages.
@@ -31,7 +35,7 @@ from .schema import message_definition, SchemaError
 from .writer import BagWriteError
 
 __all__ = ['LOOP_TOPIC_TYPES', 'DEFAULT_RECORDED_TOPICS', 'header_stamp_ns', 'has_stamp',
-           'StampGaps', 'TopicStats', 'TopicRecorder']
+           'SequenceGaps', 'StampGaps', 'TopicStats', 'TopicRecorder']
 
 #: Types of the loop's topics: subscribed before any publisher is up, so nothing of the
 #: first second is lost.  Add a topic of the loop here (and nowhere else) to record it
@@ -93,6 +97,65 @@ def has_stamp(type_name: str) -> bool:
         if line:
             return line.split()[0] in _STAMP_FIELDS
     return False
+
+
+class SequenceGaps:
+    """Messages a reader missed, from its one writer's publication sequence numbers.
+
+    A DDS writer numbers its samples 1, 2, 3, ...; when a message numbered n follows
+    the newest one taken so far, numbered m < n, the n − m − 1 between were published
+    and not received (``missing``).  Counting starts at the first message taken: what
+    the writer published before the reader matched is not a loss of the recording.
+    (Fast DDS counts exactly those in ``message_lost`` for a volatile late joiner, as
+    its documentation says, so a recorder that joined a running loop reported 5–35
+    lost samples per topic that a recorder running all along held; see
+    :attr:`TopicStats.lost`.)
+
+    A number at or below the newest is re-delivered history or out of order and
+    changes nothing, unless it is more than ``restart`` below it: a restarted writer
+    numbering from 1 again.  The numbers of several writers interleave, so a topic that
+    has had more than one writer matched (:meth:`writers`) is ``valid`` no more, and
+    neither is one whose messages carry no number (an rmw without them).
+
+    Examples
+    --------
+    >>> g = SequenceGaps()
+    >>> for n in (41, 42, 45, 44, 46):
+    ...     g.add(n)
+    >>> g.missing, g.valid
+    (2, True)
+    """
+
+    def __init__(self, restart: int = 5000):
+        self.restart = int(restart)
+        self.newest = None
+        self.missing = 0
+        self.numbered = False           # a message with a number was taken
+        self.several = False            # more than one writer was matched at once
+        self._writers = 0
+
+    @property
+    def valid(self) -> bool:
+        """Return True when ``missing`` is the topic's loss (one writer, numbers given)."""
+        return self.numbered and not self.several
+
+    def writers(self, change: int) -> None:
+        """Add a matched event's current count change to the writers matched now."""
+        self._writers = max(0, self._writers + int(change))
+        if self._writers > 1:
+            self.several = True
+
+    def add(self, seq: Optional[int]) -> None:
+        """Count the message numbered ``seq`` (None or 0: not numbered)."""
+        if not seq:
+            return
+        self.numbered = True
+        newest = self.newest
+        if newest is None or seq < newest - self.restart:
+            self.newest = seq
+        elif seq > newest:
+            self.missing += seq - newest - 1
+            self.newest = seq
 
 
 class StampGaps:
@@ -289,6 +352,7 @@ class TopicStats:
         self.middleware_lost = 0     # reported lost by the middleware (message_lost)
         self.writers_matched = 0     # writer matches of the subscriptions (matched events)
         self.gaps = StampGaps()
+        self.sequence = SequenceGaps(restart=dedup_window)
         self.subscriptions = 0
         self._recent = deque(maxlen=int(dedup_window))
         self._seen = set()
@@ -307,14 +371,17 @@ class TopicStats:
 
     @property
     def lost(self) -> int:
-        """Messages this topic lost: ``max(middleware, stamp gaps) + malformed``.
+        """Messages this topic lost: ``max(sequence gaps, stamp gaps) + malformed``.
 
-        The middleware's ``message_lost`` count and the stamp gaps see the same lost
-        samples when both can (a stamped topic on a period grid), so they are not
-        added: the larger one is what is known lost.  An unstamped topic has only the
-        middleware's count.
+        The sequence numbers and the stamps see the same lost samples when both can
+        (a stamped topic on a period grid), so they are not added: the larger one is
+        what is known lost.  Where the sequence count is not valid (several writers, or
+        no numbers: :class:`SequenceGaps`) the middleware's ``message_lost`` count takes
+        its place; it also counts what a writer published before the reader matched.
         """
-        return max(self.middleware_lost, self.gaps.missing) + self.malformed
+        seq = self.sequence
+        known = seq.missing if seq.valid else self.middleware_lost
+        return max(known, self.gaps.missing) + self.malformed
 
     def lag_ns(self, now_ns: int) -> Optional[int]:
         """Return ``now − newest stamp recorded`` (ns), None before the first stamp."""
@@ -384,8 +451,10 @@ class TopicRecorder:
         Only the count is kept, not when: in a soak the recorder took the event 50 ms
         to 1 s after the subscription's first message.
         """
+        st = self.stats[name]
+        st.sequence.writers(change)
         if change > 0:
-            self.stats[name].writers_matched += int(change)
+            st.writers_matched += int(change)
 
     def offer(self, name: str, source_ns: int, data: Optional[bytes] = None,
               seq: Optional[int] = None) -> bool:
@@ -411,6 +480,7 @@ class TopicRecorder:
                 if stamp is not None and newest is not None and stamp > newest:
                     st.gaps.add(stamp, seq)
             return False
+        st.sequence.add(seq)
         return True
 
     def reject(self, name: str, reason: str) -> None:
@@ -475,7 +545,10 @@ class TopicRecorder:
             row = {'received': st.received, 'recorded': st.recorded,
                    'writers_matched': st.writers_matched,
                    'duplicates_skipped': st.duplicates, 'malformed_skipped': st.malformed,
-                   'middleware_lost': st.middleware_lost, 'stamp_gaps': st.gaps.gaps,
+                   'middleware_lost': st.middleware_lost,
+                   'missing_in_sequence': (st.sequence.missing if st.sequence.valid
+                                           else -1),
+                   'stamp_gaps': st.gaps.gaps,
                    'missing_in_gaps': st.gaps.missing, 'period_ns': st.gaps.period_ns,
                    'on_grid': int(st.gaps.on_grid and st.gaps.period_ns > 0),
                    'time_base_shifts': st.gaps.time_base_shifts}
@@ -495,6 +568,8 @@ class TopicRecorder:
             for key, value in (('duplicates_skipped', st.duplicates),
                                ('malformed_skipped', st.malformed),
                                ('middleware_lost', st.middleware_lost),
+                               ('missing_in_sequence', (st.sequence.missing
+                                                        if st.sequence.valid else -1)),
                                ('stamp_gaps', g.gaps), ('missing_in_gaps', g.missing),
                                ('time_base_shifts', g.time_base_shifts),
                                ('writers_matched', st.writers_matched)):

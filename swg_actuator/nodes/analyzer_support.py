@@ -259,9 +259,11 @@ def recorder_status(recorder, record, bag_path, now_ns, publishers):
     for name, row in sorted(summary.items()):
         values[f'recorded {name}'] = row['recorded']
         for key in ('duplicates_skipped', 'malformed_skipped', 'middleware_lost',
-                    'stamp_gaps', 'missing_in_gaps', 'time_base_shifts', 'lag_ms'):
-            if row.get(key):
-                values[f'{key} {name}'] = row[key]
+                    'missing_in_sequence', 'stamp_gaps', 'missing_in_gaps',
+                    'time_base_shifts', 'lag_ms'):
+            v = row.get(key)
+            if v and (v > 0 or key == 'lag_ms'):   # missing_in_sequence −1: not countable
+                values[f'{key} {name}'] = v
         last = recorder.stats[name].last_malformed
         if last:
             values[f'last_malformed {name}'] = last
