@@ -67,24 +67,10 @@ from swg_actuator.bag.reader import BagReader  # noqa: E402
 from swg_actuator.bag.recording import header_stamp_ns  # noqa: E402
 from swg_actuator.bag.recover import main as recover  # noqa: E402
 from swg_actuator.nodes.fastdds import configure_fastdds  # noqa: E402
+from swg_actuator.loop.witness import read_stalls, SCRIPT as WITNESS  # noqa: E402
 from swg_actuator.nodes.recorder_loop import RecorderLoop  # noqa: E402
 
 __all__ = ['main', 'run', 'stall_figures', 'silent_topics', 'LOOP_TOPICS']
-
-#: A bare process that sleeps 1 ms at a time and prints each wake-up more than 2 ms late
-#: ("<system ns> <late ns>"): the machine's own stalls, which every process shares
-#: (the 2-core test machine freezes for 30–160 ms every 120 s, a multiple of the kill
-#: period, so such a freeze falls at the same second of every fourth cycle).
-WITNESS = '''
-import sys, time
-last = time.monotonic_ns()
-while True:
-    time.sleep(0.001)
-    now = time.monotonic_ns()
-    if now - last > 3_000_000:
-        print(time.time_ns(), now - last - 1_000_000, flush=True)
-    last = now
-'''
 
 _PAGE = os.sysconf('SC_PAGE_SIZE')
 _TICK = os.sysconf('SC_CLK_TCK')
@@ -221,9 +207,9 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
         which a death could reach the sim's loop.
     witness : sequence of (int, int)
         (end, length) in ns of each stall of a bare sleep loop in a process of its own
-        (:data:`WITNESS`): what the machine did to every process.  A sim period that
-        shares at least half of its excess over ``period_ns`` with one is the
-        machine's; the ``*_own`` figures leave those out.
+        (:mod:`swg_actuator.loop.witness`): what the machine did to every process.  A
+        sim period that shares at least half of its excess over ``period_ns`` with one
+        is the machine's; the ``*_own`` figures leave those out.
 
     Returns
     -------
@@ -490,7 +476,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     published = np.unique(np.array(probe.stamps, dtype=np.int64))
     read = {b: _read_states(b) for b in [long_bag] + bags}    # each bag once
     seen = [published] + [np.array(got[1], dtype=np.int64) for got in read.values() if got]
-    witness_stalls = _witness_stalls(out / 'witness.txt')
+    witness_stalls = read_stalls(out / 'witness.txt')
     stalls = stall_figures(probe.source_ns, kills_ns, kill_every, window, probe.stamps,
                            np.unique(np.concatenate(seen)),
                            span_ns=(wall_start_ns, wall_end_ns), removals_ns=removals_ns,
@@ -520,16 +506,6 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             'bags_killed': [b for b in (_bag_loss(b, published, read[b]) for b in bags)
                             if b is not None],
             'out_dir': str(out)}
-
-
-def _witness_stalls(path):
-    """Return the witness's stalls as (end, length) ns pairs (see :data:`WITNESS`)."""
-    rows = []
-    for line in Path(path).read_text().splitlines():
-        parts = line.split()
-        if len(parts) == 2 and parts[0].isdigit() and parts[1].isdigit():
-            rows.append((int(parts[0]), int(parts[1])))
-    return rows
 
 
 def _command_timeouts(text, start_ns, end_ns):
