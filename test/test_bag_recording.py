@@ -336,3 +336,27 @@ def test_sequence_numbers_restart_with_a_restarted_writer_and_ignore_history():
     g.add(None)                               # a message without a number: no count
     assert g.valid
     assert not SequenceGaps().valid           # nothing numbered yet: not a count
+
+
+def test_stamps_a_writer_never_published_are_no_loss_when_its_numbers_run_on():
+    # restarted recorders counted 135 "missing" gear_torque, gear_deflection and
+    # joint_commands messages in an hour: sim_node publishes only the newest state of a
+    # catch-up burst there, and the writer's numbers ran on across every such gap
+    rec = TopicRecorder(None)
+    rec.add('/gear_torque', 'geometry_msgs/msg/WrenchStamped')
+    seq = 0
+    # a 5-period burst in the recorder's first messages, while the period is learned
+    for k in list(range(0, 10)) + list(range(14, 1000)):
+        seq += 1
+        rec.offer('/gear_torque', k * MS + 1, seq=seq)
+        rec.record('/gear_torque', stamped(k * MS), k * MS, k * MS + 1, seq=seq)
+    st = rec.stats['/gear_torque']
+    assert st.gaps.gaps == 1 and st.gaps.missing == 4       # the stamps alone: 4 missing
+    assert st.sequence.missing == 0 and rec.lost_total() == 0
+    # a re-subscription (silent topic, QoS change) matches the same writer again: still
+    # one writer, numbers still valid, and what was lost in between is counted
+    rec.matched('/gear_torque', 1)
+    rec.subscribed('/gear_torque')
+    rec.matched('/gear_torque', 1)
+    rec.offer('/gear_torque', 2000 * MS, seq=seq + 11)
+    assert st.sequence.valid and rec.lost_total() == 10

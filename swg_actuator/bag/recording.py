@@ -145,6 +145,10 @@ class SequenceGaps:
         if self._writers > 1:
             self.several = True
 
+    def new_subscription(self) -> None:
+        """Count matched writers from 0 again (a new subscription replaced the old)."""
+        self._writers = 0
+
     def add(self, seq: Optional[int]) -> None:
         """Count the message numbered ``seq`` (None or 0: not numbered)."""
         if not seq:
@@ -371,17 +375,22 @@ class TopicStats:
 
     @property
     def lost(self) -> int:
-        """Messages this topic lost: ``max(sequence gaps, stamp gaps) + malformed``.
+        """Messages this topic lost: its sequence gaps (or see below) + malformed.
 
-        The sequence numbers and the stamps see the same lost samples when both can
-        (a stamped topic on a period grid), so they are not added: the larger one is
-        what is known lost.  Where the sequence count is not valid (several writers, or
-        no numbers: :class:`SequenceGaps`) the middleware's ``message_lost`` count takes
-        its place; it also counts what a writer published before the reader matched.
+        Where the sequence count is valid (one writer, numbered: :class:`SequenceGaps`)
+        it is the loss: it counts what the writer published and the reader did not get.
+        A stamp gap across which the numbers run on was never published: sim_node's
+        torque and deflection topics carry only the newest state of a catch-up burst,
+        and a controller answers only the newest state (restarted recorders counted 135
+        such "missing" messages in an hour, none lost).  Elsewhere the middleware's
+        ``message_lost`` count and the stamp gaps see the same lost samples when both
+        can, so the larger of the two is what is known lost; the middleware's also
+        counts what a writer published before the reader matched.
         """
         seq = self.sequence
-        known = seq.missing if seq.valid else self.middleware_lost
-        return max(known, self.gaps.missing) + self.malformed
+        known = (seq.missing if seq.valid
+                 else max(self.middleware_lost, self.gaps.missing))
+        return known + self.malformed
 
     def lag_ns(self, now_ns: int) -> Optional[int]:
         """Return ``now − newest stamp recorded`` (ns), None before the first stamp."""
@@ -442,8 +451,14 @@ class TopicRecorder:
             return st
 
     def subscribed(self, name: str) -> None:
-        """Note a (re-)subscription of ``name``: history may be delivered again."""
-        self.stats[name].subscriptions += 1
+        """Note a (re-)subscription of ``name``: history may be delivered again.
+
+        The writers matched are counted anew: the old subscription is gone with its
+        matches (no unmatched event comes for them).
+        """
+        st = self.stats[name]
+        st.subscriptions += 1
+        st.sequence.new_subscription()
 
     def matched(self, name: str, change: int) -> None:
         """Count ``change`` new writer matches of ``name``'s subscriptions (matched event).

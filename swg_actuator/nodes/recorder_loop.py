@@ -228,6 +228,8 @@ class RecorderLoop:
                 self._node.destroy_subscription(s.sub)
             s = self._subs[name] = _Sub()
             s.name, s.type, s.qos = name, type_name, qos
+            # before the new subscription exists: its first matched event counts after
+            self._on_subscribed(name)
 
             def lost(info, name=name):
                 self._on_lost(name, info.total_count_change)
@@ -246,7 +248,6 @@ class RecorderLoop:
                 raw=True, callback_group=self._never,
                 event_callbacks=SubscriptionEventCallbacks(message_lost=lost,
                                                            matched=matched))
-        self._on_subscribed(name)
 
     def start(self):
         """Start the recorder thread."""
