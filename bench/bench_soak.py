@@ -300,6 +300,8 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
             'after_kill_at_ms': [round(t, 1) for _, t in after],
             'baseline_ms': [round(x, 3) for x in base],
             'after_removal_ms': [round(x, 3) for x in removed],
+            'over_5ms': [(int(e), round(float(x), 2), bool(sh))     # (end ns, ms, shared)
+                         for x, e, sh in zip(period, end, shared) if x > 5.0],
             'phase_profile': _phase_profile(period, end, kills_ns, kill_every_s), **extra}
 
 
@@ -485,7 +487,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
               if n != 'analyzer_killed'}
     long_curve = {int(t // 60): round(m, 1) for t, m in rss['analyzer_long']}
     return {'duration_s': duration, 'kill_every_s': kill_every, 'kills': len(kills_ns),
-            'window_s': window,
+            'window_s': window, 'kills_ns': kills_ns, 'removals_ns': removals_ns,
             'split_duration_s': split_duration, 'probe_states': len(probe.source_ns),
             'loop_deaths': deaths, 'exit_codes': exits, 'tracebacks': text.count('Traceback'),
             'sim_stalls': stalls,

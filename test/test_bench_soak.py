@@ -120,6 +120,8 @@ def test_a_stall_at_a_fixed_delay_after_each_death_stands_out_of_the_noise():
     figures = stall_figures(src + delay, kills, 10.0, 1.0, stamps, removals_ns=removals,
                             witness=witness)
     assert figures['periods_over_5ms_shared'] == 4
+    kept = figures['over_5ms']                     # every one, with its end and the flag
+    assert len(kept) == 28 and sum(sh for _, _, sh in kept) == 4
     assert 11.0 < figures['attributable_own_ms'] < 12.1
     # and with each death's stall too: nothing is left to the deaths
     witness += [(k + 312 * MS, 12 * MS) for k in kills]
