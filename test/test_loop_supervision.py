@@ -86,7 +86,7 @@ def test_loop_monitor_reports_a_stuck_loop_as_error_where_steps_are_due():
 
 
 def test_a_freeze_of_the_loop_itself_does_not_age_the_command():
-    # every 120 s the test machine froze for 100-132 ms: sim_node then woke with a
+    # every 120 s the test machine froze for up to 196 ms: sim_node then woke with a
     # command 130 ms old (the controller had been frozen too) and dropped the torque to 0
     w = CommandWatch(0.1, lockstep=False, resend=True)
     ms = S // 1000

@@ -173,7 +173,7 @@ _FROZEN_MS = 50.0
 def _realtime_run(probe, tmp_path):
     """Run in real time; once more if the whole machine froze during the first run.
 
-    The test machine freezes for 30-160 ms every 120 s (swg_actuator.loop.witness):
+    The test machine freezes for up to 196 ms every 120 s (swg_actuator.loop.witness):
     sim_node then catches up, or slips beyond max_catch_up, and the commands of that
     span land tens of periods late, beyond the replays compared below.  A bare
     witness process tells such a freeze from a fault of the loop (it stalls too).
