@@ -9,12 +9,12 @@ every 120 s, for up to 196 ms (28 freezes above 50 ms in a 1-hour soak, measured
 2026-12-15), longer than sim_node's ``max_catch_up`` (0.1 s), so a run that must not
 slip checks the witness first.
 
-Examples
---------
->>> with MachineWitness() as w:      # doctest: +SKIP
-...     run_the_loop()
->>> w.worst_ms()                     # doctest: +SKIP
-131.9
+Use::
+
+    with MachineWitness() as w:
+        run_the_loop()
+    if w.worst_ms() > 50.0:
+        ...                 # the whole machine stopped during the run
 """
 
 import subprocess
