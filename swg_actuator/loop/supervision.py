@@ -84,10 +84,11 @@ class CommandWatch:
         controller as well (the 2-core test machine freezes every 120 s for up to 196 ms:
         :mod:`~swg_actuator.loop.witness`), and its next command cannot be on time.
         Without this, each such freeze dropped the motor torque to 0 for the catch-up
-        after it (12 such passes in a 1-hour soak, measured on 2026-12-15).  Shorter
-        gaps (load, a catch-up burst) age the command as usual, so a loop that is merely
-        behind still times out; a controller that went away during a freeze is caught
-        ``timeout`` after the loop runs again.
+        after it (12 such passes in a 1-hour soak,
+        measured on 2026-12-15 on a 2-core machine).  Shorter gaps (load, a catch-up
+        burst) age the command as usual, so a loop that is merely behind still times
+        out; a controller that went away during a freeze is caught ``timeout`` after the
+        loop runs again.
         """
         if self.pass_ns is not None:
             away = now_ns - self.pass_ns - period_ns

@@ -5,9 +5,10 @@ on held it (a lock, the interpreter lock, a middleware call) or the whole machin
 stopped.  :class:`MachineWitness` runs :data:`SCRIPT`, a process that only sleeps
 1 ms at a time and prints each wake-up more than 2 ms late as ``<system ns> <late
 ns>``: a stall it shares happened to every process.  The 2-core test machine freezes
-every 120 s, for up to 196 ms (28 freezes above 50 ms in a 1-hour soak, measured on
-2026-12-15), longer than sim_node's ``max_catch_up`` (0.1 s), so a run that must not
-slip checks the witness first.
+every 120 s, for up to 196 ms, longer than sim_node's ``max_catch_up`` (0.1 s): 28
+freezes above 50 ms in a 1-hour soak,
+measured on 2026-12-15 on a 2-core machine.  A run that must not slip checks the
+witness first.
 
 Use::
 

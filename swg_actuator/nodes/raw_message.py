@@ -265,8 +265,9 @@ def parse_joint_state(data: bytes) -> JointStateView:
     """Decode a serialized sensor_msgs/JointState (CDR) without building the rosidl object.
 
     Taking a message as bytes and reading it here costs about a fifth of
-    rclpy's typed take (≈ 35 µs for a JointState, measured on 2026-12-13 on a
-    2-core machine), which at 1 kHz is several percent of a core per subscription.
+    rclpy's typed take (≈ 35 µs for a JointState,
+    measured on 2026-12-13 on a 2-core machine), which at 1 kHz is several percent
+    of a core per subscription.
     Layout (XCDR1, either byte order, alignment counted from the end of the 4-byte
     encapsulation header)::
 
