@@ -67,7 +67,7 @@ from swg_actuator.bag.reader import BagReader  # noqa: E402
 from swg_actuator.bag.recording import header_stamp_ns  # noqa: E402
 from swg_actuator.bag.recover import main as recover  # noqa: E402
 from swg_actuator.nodes.fastdds import configure_fastdds  # noqa: E402
-from swg_actuator.loop.witness import read_stalls, SCRIPT as WITNESS  # noqa: E402
+from swg_actuator.loop.witness import MachineWitness  # noqa: E402
 from swg_actuator.nodes.recorder_loop import RecorderLoop  # noqa: E402
 
 __all__ = ['main', 'run', 'stall_figures', 'silent_topics', 'LOOP_TOPICS']
@@ -258,35 +258,32 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
     def worst(t0_ns, own=False):
         """(worst period, ms after t0 that it ended) in the window from t0."""
         a, b = np.searchsorted(end, [t0_ns, t0_ns + int(window_s * 1e9)])
-        p = np.where(shared[a:b], 0.0, period[a:b]) if own else period[a:b]
         if b <= a:
             return float('nan'), float('nan')
-        i = a + int(np.argmax(p))
-        if own:
-            return float(p[i - a]), (int(end[i]) - t0_ns) * 1e-6
-        return float(period[i]), (int(end[i]) - t0_ns) * 1e-6
+        p = np.where(shared[a:b], 0.0, period[a:b]) if own else period[a:b]
+        i = int(np.argmax(p))
+        return float(p[i]), (int(end[a + i]) - t0_ns) * 1e-6
 
     def top(xs):
         xs = [x for x in xs if x == x]
         return (max(xs), float(np.median(xs))) if xs else (float('nan'), float('nan'))
-    after = [worst(k) for k in kills_ns]
-    base = [worst(k + int(kill_every_s * 0.5e9))[0] for k in kills_ns]
-    removed = [worst(r)[0] for r in removals_ns]
-    wa, ma = top([w for w, _ in after])
-    wb, mb = top(base)
-    wr, _ = top(removed)
-    death = max((w for w in (wa, wr) if w == w), default=float('nan'))
+
+    def windows(own):
+        """Per window and overall: after each kill, mid-cycle, after each removal."""
+        after = [worst(k, own) for k in kills_ns]
+        base = [worst(k + int(kill_every_s * 0.5e9), own)[0] for k in kills_ns]
+        removed = [worst(r, own)[0] for r in removals_ns]
+        wa, wb, wr = top([w for w, _ in after]), top(base), top(removed)
+        death = max((w for w in (wa[0], wr[0]) if w == w), default=float('nan'))
+        attributable = (max(0.0, death - wb[0]) if death == death and wb[0] == wb[0]
+                        else float('nan'))
+        return after, base, removed, wa, wb, wr[0], attributable
+    after, base, removed, (wa, ma), (wb, mb), wr, attributable = windows(False)
     if len(witness):
-        wa_own, _ = top([worst(k, True)[0] for k in kills_ns])
-        wr_own, _ = top([worst(r, True)[0] for r in removals_ns])
-        wb_own, _ = top([worst(k + int(kill_every_s * 0.5e9), True)[0] for k in kills_ns])
-        death_own = max((w for w in (wa_own, wr_own) if w == w), default=float('nan'))
+        _, _, _, (wa_own, _), (wb_own, _), wr_own, attributable_own = windows(True)
         extra.update(
             worst_after_kill_own_ms=wa_own, worst_after_removal_own_ms=wr_own,
-            worst_baseline_own_ms=wb_own,
-            attributable_own_ms=(max(0.0, death_own - wb_own)
-                                 if death_own == death_own and wb_own == wb_own
-                                 else float('nan')),
+            worst_baseline_own_ms=wb_own, attributable_own_ms=attributable_own,
             periods_over_5ms_shared=int(np.sum(shared & (period > 5.0))))
     return {'worst_ms': float(period.max()), 'worst_end_ns': int(end[np.argmax(period)]),
             'p99_ms': float(np.percentile(period, 99)),
@@ -294,8 +291,7 @@ def stall_figures(source_ns, kills_ns, kill_every_s, window_s=1.0, stamps_ns=Non
             'worst_after_kill_ms': wa, 'worst_baseline_ms': wb,
             'worst_after_removal_ms': wr,
             'median_after_kill_ms': ma, 'median_baseline_ms': mb,
-            'attributable_ms': (max(0.0, death - wb) if death == death and wb == wb
-                                else float('nan')),
+            'attributable_ms': attributable,
             'after_kill_ms': [round(w, 3) for w, _ in after],
             'after_kill_at_ms': [round(t, 1) for _, t in after],
             'baseline_ms': [round(x, 3) for x in base],
@@ -326,14 +322,21 @@ def _shared_with(period, end, witness, period_ns):
     return shared
 
 
+def _since_kill(kills, t):
+    """Return (time since the latest kill before each ``t``, mask of those after one)."""
+    kills = np.sort(np.asarray(kills))
+    t = np.asarray(t)
+    k = np.searchsorted(kills, t, 'right') - 1
+    ok = k >= 0
+    return (t - kills[np.maximum(k, 0)]), ok
+
+
 def _phase_profile(period, end, kills_ns, kill_every_s):
     """Per second since the latest kill: the worst period (ms) and how many exceed 5 ms."""
-    kills = np.sort(np.asarray(kills_ns, dtype=np.int64))
-    if not len(kills):
+    if not len(kills_ns):
         return []
-    k = np.searchsorted(kills, end, 'right') - 1          # the latest kill before each end
-    ok = k >= 0
-    second = ((end[ok] - kills[k[ok]]) // 1_000_000_000).astype(int)
+    since, ok = _since_kill(np.asarray(kills_ns, dtype=np.int64), end)
+    second = (since[ok] // 1_000_000_000).astype(int)
     p = period[ok]
     rows = []
     for s in range(int(np.ceil(kill_every_s))):
@@ -376,8 +379,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     node = rclpy.create_node('soak_probe', context=ctx)
     probe = _Probe(node)
     probe.loop.start()
-    witness_file = open(out / 'witness.txt', 'w')
-    witness = subprocess.Popen([sys.executable, '-c', WITNESS], stdout=witness_file)
+    witness = MachineWitness(out / 'witness.txt').start()
     procs = {'sim_node': _start('sim_node', ['-p', 'rate:=1000.0'], env, log),
              'controller_node': _start('controller_node', [], env, log),
              'setpoint_node': _start('setpoint_node', ['-p', 'amplitude:=0.05'], env, log)}
@@ -468,9 +470,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
                 p.send_signal(signal.SIGUSR1)
                 time.sleep(1.0)
                 p.kill()
-        witness.kill()
-        witness.wait()
-        witness_file.close()
+        witness.stop()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         log.close()
@@ -478,7 +478,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     published = np.unique(np.array(probe.stamps, dtype=np.int64))
     read = {b: _read_states(b) for b in [long_bag] + bags}    # each bag once
     seen = [published] + [np.array(got[1], dtype=np.int64) for got in read.values() if got]
-    witness_stalls = read_stalls(out / 'witness.txt')
+    witness_stalls = witness.stalls()
     stalls = stall_figures(probe.source_ns, kills_ns, kill_every, window, probe.stamps,
                            np.unique(np.concatenate(seen)),
                            span_ns=(wall_start_ns, wall_end_ns), removals_ns=removals_ns,
@@ -531,27 +531,25 @@ def _rss_rises(samples, kills_ns, start_ns, kill_every_s):
     causes (the middleware learning or dropping a participant) falls in the same bins
     of every cycle; a creep of the recorder's own spreads over all of them.
     """
-    kills = np.sort((np.asarray(kills_ns, dtype=np.int64) - start_ns) / 1e9)
+    kills = (np.asarray(kills_ns, dtype=np.int64) - start_ns) / 1e9
     bins = np.zeros(max(1, int(np.ceil(kill_every_s / 5.0))))
     pts = [(t, m) for t, m in samples if m == m]
-    for (t0, m0), (t1, m1) in zip(pts, pts[1:]):
-        k = np.searchsorted(kills, t1, 'right') - 1
-        if k < 0 or m1 <= m0:
-            continue
-        b = min(int((t1 - kills[k]) // 5.0), len(bins) - 1)
-        bins[b] += m1 - m0
+    rises = [(t1, m1 - m0) for (_, m0), (t1, m1) in zip(pts, pts[1:]) if m1 > m0]
+    if rises and len(kills):
+        since, ok = _since_kill(kills, [t for t, _ in rises])
+        for s_, after_kill, (_, dm) in zip(since, ok, rises):
+            if after_kill:
+                bins[min(int(s_ // 5.0), len(bins) - 1)] += dm
     return {f'{5 * i}-{5 * i + 5}s': round(float(v), 2) for i, v in enumerate(bins)}
 
 
 def _removal_delays(kills_ns, removals_ns):
     """Seconds from each removal's latest kill to the removal."""
-    kills = np.sort(np.asarray(kills_ns, dtype=np.int64))
-    out = []
-    for r in removals_ns:
-        k = np.searchsorted(kills, r, 'right') - 1
-        if k >= 0:
-            out.append(round((r - int(kills[k])) * 1e-9, 2))
-    return out
+    if not len(kills_ns) or not len(removals_ns):
+        return []
+    since, ok = _since_kill(np.asarray(kills_ns, dtype=np.int64),
+                            np.asarray(removals_ns, dtype=np.int64))
+    return [round(int(s_) * 1e-9, 2) for s_ in since[ok]]
 
 
 #: The loop's 1 kHz topics, recorded by both analyzers (analyzer_node's default topics).

@@ -28,7 +28,7 @@ def test_a_stopped_witness_reports_the_stall_with_its_length(tmp_path):
     assert 140e6 <= length < 2e9
     assert t0 < end < t0 + 2_000_000_000
     assert w.worst_ms() >= 140.0
-    assert read_stalls(w.path)[-1][0] >= end
+    assert (end, length) in read_stalls(w.path)     # the file holds what was reported
 
 
 def test_unreadable_lines_are_skipped(tmp_path):

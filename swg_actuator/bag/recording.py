@@ -139,6 +139,11 @@ class SequenceGaps:
         """Return True when ``missing`` is the topic's loss (one writer, numbers given)."""
         return self.numbered and not self.several
 
+    @property
+    def reported(self) -> int:
+        """Return ``missing`` where it is valid, else −1 (what the counts say)."""
+        return self.missing if self.valid else -1
+
     def writers(self, change: int) -> None:
         """Add a matched event's current count change to the writers matched now."""
         self._writers = max(0, self._writers + int(change))
@@ -561,8 +566,7 @@ class TopicRecorder:
                    'writers_matched': st.writers_matched,
                    'duplicates_skipped': st.duplicates, 'malformed_skipped': st.malformed,
                    'middleware_lost': st.middleware_lost,
-                   'missing_in_sequence': (st.sequence.missing if st.sequence.valid
-                                           else -1),
+                   'missing_in_sequence': st.sequence.reported,
                    'stamp_gaps': st.gaps.gaps,
                    'missing_in_gaps': st.gaps.missing, 'period_ns': st.gaps.period_ns,
                    'on_grid': int(st.gaps.on_grid and st.gaps.period_ns > 0),
@@ -583,8 +587,7 @@ class TopicRecorder:
             for key, value in (('duplicates_skipped', st.duplicates),
                                ('malformed_skipped', st.malformed),
                                ('middleware_lost', st.middleware_lost),
-                               ('missing_in_sequence', (st.sequence.missing
-                                                        if st.sequence.valid else -1)),
+                               ('missing_in_sequence', st.sequence.reported),
                                ('stamp_gaps', g.gaps), ('missing_in_gaps', g.missing),
                                ('time_base_shifts', g.time_base_shifts),
                                ('writers_matched', st.writers_matched)):

@@ -101,9 +101,10 @@ class SimLoop:
         """Wake ``lead_ns`` before the next deadline, catch up, publish at the deadline."""
         lead = self.lead_ns
         self.monitor.late(precise_sleep_until(self.clock.deadline_ns(self.k + 1) - lead))
+        now = time.monotonic_ns()
         # A freeze of the loop itself does not age the command (CommandWatch.passed).
-        self.watch.passed(time.monotonic_ns(), round(1e9 / self.clock.rate))
-        self.catch_up(self.clock.target_step(time.monotonic_ns() + lead), hold=lead > 0)
+        self.watch.passed(now, self.clock.period_ns)
+        self.catch_up(self.clock.target_step(now + lead), hold=lead > 0)
 
     def tick_once(self, clock_ns: int) -> None:
         """Catch up to an external clock reading ``clock_ns`` (use_sim_time)."""

@@ -45,6 +45,7 @@ class StepClock:
     def __init__(self, rate: float, simulated: bool, time_scale: float = 1.0,
                  max_catch_up: float = 0.1, wall_ns=None):
         self.rate = rate
+        self.period_ns = round(1e9 / rate)     # one step of the real-time loop (ns)
         self._wall_ns = wall_ns or (lambda: 0)
         self.simulated = simulated
         self.k = 0

@@ -67,19 +67,28 @@ class MachineWitness:
         self.path = path or self._tmp.name
         self._out = None
         self._proc = None
-        self.start_ns = self.end_ns = 0
+        self.start_ns = 0
 
-    def __enter__(self):
+    def start(self) -> 'MachineWitness':
+        """Start the witness process."""
         self._out = open(self.path, 'w')
         self._proc = subprocess.Popen([sys.executable, '-c', SCRIPT], stdout=self._out)
         self.start_ns = time.time_ns()
         return self
 
+    def stop(self) -> None:
+        """Stop it (its output stays readable)."""
+        if self._proc is not None:
+            self._proc.kill()
+            self._proc.wait()
+            self._out.close()
+            self._proc = None
+
+    def __enter__(self):
+        return self.start()
+
     def __exit__(self, *exc):
-        self.end_ns = time.time_ns()
-        self._proc.kill()
-        self._proc.wait()
-        self._out.close()
+        self.stop()
         return False
 
     def ready(self) -> bool:
