@@ -386,8 +386,8 @@ class TopicStats:
         it is the loss: it counts what the writer published and the reader did not get.
         A stamp gap across which the numbers run on was never published: sim_node's
         torque and deflection topics carry only the newest state of a catch-up burst,
-        and a controller answers only the newest state (restarted recorders counted 135
-        such "missing" messages in an hour, none lost).  Elsewhere the middleware's
+        and a controller answers only the newest state (the loss totals of restarted
+        recorders held 133 such messages in an hour, none lost).  Elsewhere the middleware's
         ``message_lost`` count and the stamp gaps see the same lost samples when both
         can, so the larger of the two is what is known lost; the middleware's also
         counts what a writer published before the reader matched.
