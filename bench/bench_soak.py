@@ -16,6 +16,10 @@ Reports:
 * memory slope per node (MiB/h, least-squares fit of RSS samples from /proc, every 5 s;
   after the first ``--warmup`` s, so the fit is of the level, not of the start-up), the
   RSS curve of analyzer_long per minute, and CPU per node (share of one core);
+* whether analyzer_long's memory levels off: its RSS and anonymous memory
+  (``RssAnon``: heaps and stacks, no mapped libraries) fitted over each half of the
+  soak, and its malloc figures per minute (heap in use and kept free, from its own
+  /diagnostics in its bag: swg_actuator/nodes/heap.py);
 * recorder loss per bag: the joint_states the sim published over the bag's span (header
   stamps taken by an independent probe) that the bag (after ``recover`` for a killed
   one) does not hold (a span the sim skipped after a slip is not counted), and the
@@ -82,6 +86,18 @@ def _rss_mib(pid):
             return int(f.read().split()[1]) * _PAGE / 2**20
     except OSError:
         return float('nan')
+
+
+def _anon_mib(pid):
+    """Anonymous resident memory (MiB): the heaps and stacks, without mapped libraries."""
+    try:
+        with open(f'/proc/{pid}/status') as f:
+            for line in f:
+                if line.startswith('RssAnon:'):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float('nan')
 
 
 def _cpu_s(pid):
@@ -389,6 +405,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
         '-p', f'max_bag_duration:={float(split_duration)}'], env, log)
     rss = {n: [] for n in procs}
     rss['analyzer_killed'] = []
+    anon = []                          # analyzer_long's anonymous memory
     cpu0 = {}
     bags, killed, kills_ns, deaths, exits, clock_steps = [], None, [], {}, {}, []
     removals_ns, readers = [], None
@@ -435,6 +452,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             if now >= next_rss:
                 for n, p in procs.items():
                     rss[n].append((now - t_start, _rss_mib(p.pid)))
+                anon.append((now - t_start, _anon_mib(procs['analyzer_long'].pid)))
                 if killed is not None:
                     rss['analyzer_killed'].append((now - t_start, _rss_mib(killed.pid)))
                 next_rss = now + 5.0
@@ -486,6 +504,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     slopes = {n: _slope_mib_per_h(s, warmup) for n, s in rss.items()
               if n != 'analyzer_killed'}
     long_curve = {int(t // 60): round(m, 1) for t, m in rss['analyzer_long']}
+    half = duration / 2.0
     return {'duration_s': duration, 'kill_every_s': kill_every, 'kills': len(kills_ns),
             'window_s': window, 'kills_ns': kills_ns, 'removals_ns': removals_ns,
             'split_duration_s': split_duration, 'probe_states': len(probe.source_ns),
@@ -500,6 +519,15 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             'reader_left_graph_after_kill_s': _removal_delays(kills_ns, removals_ns),
             'memory_slope_mib_per_h': slopes,
             'analyzer_long_rss_mib_per_minute': long_curve,
+            'analyzer_long_anon_mib_per_minute': {int(t // 60): round(m, 1) for t, m in anon},
+            # Levelling off: the fit over each half of the soak (the first from --warmup).
+            'analyzer_long_halves_mib_per_h': {
+                'rss': [_slope_mib_per_h([x for x in rss['analyzer_long'] if x[0] < half],
+                                         warmup),
+                        _slope_mib_per_h(rss['analyzer_long'], half)],
+                'anon': [_slope_mib_per_h([x for x in anon if x[0] < half], warmup),
+                         _slope_mib_per_h(anon, half)]},
+            'analyzer_long_heap_mib_per_minute': _heap_curve(long_bag, wall_start_ns),
             'analyzer_long_rss_rises': _rss_rises(rss['analyzer_long'], kills_ns,
                                                   wall_start_ns, kill_every),
             'command_timeouts': _command_timeouts(text, wall_start_ns, wall_end_ns),
@@ -508,6 +536,26 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             'bags_killed': [b for b in (_bag_loss(b, published, read[b]) for b in bags)
                             if b is not None],
             'out_dir': str(out)}
+
+
+def _heap_curve(bag, start_ns):
+    """analyzer_long's malloc figures per minute, from its own /diagnostics in its bag.
+
+    Returns ``{minute: [in use, kept free]}`` (MiB, the minute's last report; the
+    status whose ``bag_path`` is ``bag``: the killed analyzer's reports are in the bag
+    too).  Empty when the recorder reports none (no glibc).
+    """
+    out = {}
+    try:
+        for m in BagReader(bag).messages(['/diagnostics']):
+            for st in m.message.status:
+                kv = {v.key: v.value for v in st.values}
+                if kv.get('bag_path') == str(bag) and 'heap in_use MiB' in kv:
+                    out[int((m.log_time_ns - start_ns) // 60_000_000_000)] = [
+                        float(kv['heap in_use MiB']), float(kv['heap free MiB'])]
+    except Exception:  # noqa: BLE001 - a figure of the soak, not its verdict
+        return {}
+    return {k: v for k, v in sorted(out.items()) if k >= 0}
 
 
 def _command_timeouts(text, start_ns, end_ns):
@@ -654,6 +702,16 @@ def summary(res):
                      + ', '.join(f'{k} {v:.1f}' for k, v in rises.items()))
     lines.append('memory slope MiB/h: ' + ', '.join(
         f'{n} {v:+.1f}' for n, v in res['memory_slope_mib_per_h'].items()))
+    halves = res.get('analyzer_long_halves_mib_per_h')
+    if halves:
+        lines.append('analyzer_long slope MiB/h, first half / second half: RSS '
+                     + ' / '.join(f'{v:+.1f}' for v in halves['rss']) + ', anonymous '
+                     + ' / '.join(f'{v:+.1f}' for v in halves['anon']))
+    heap = res.get('analyzer_long_heap_mib_per_minute') or {}
+    if heap:
+        marks = sorted(heap)[::max(1, len(heap) // 6)] + [max(heap)]
+        lines.append('analyzer_long heap MiB (in use, kept free) by minute: ' + ', '.join(
+            f'{k}: {heap[k][0]:.1f}, {heap[k][1]:.1f}' for k in sorted(set(marks))))
     lines.append('CPU %: ' + ', '.join(f'{n} {v}' for n, v in res['cpu_percent'].items()))
     return '\n'.join(lines)
 

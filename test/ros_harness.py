@@ -24,8 +24,10 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from swg_actuator.analysis.latency import stamp_to_ns
+from swg_actuator.loop.witness import MachineWitness
 
-__all__ = ['DOMAIN_ID', 'child_env', 'NodeProcess', 'Probe', 'stamp_ns', 'level_of']
+__all__ = ['DOMAIN_ID', 'child_env', 'NodeProcess', 'Probe', 'stamp_ns', 'level_of',
+           'unless_frozen', 'FROZEN_MS']
 
 DOMAIN_ID = int(os.environ.get('ROS_DOMAIN_ID') or (os.getpid() % 100) + 1)
 os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
@@ -40,6 +42,36 @@ def child_env():
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
     return env
+
+
+#: A stall of every process this long (ms) makes a real-time run no test of the loop.
+FROZEN_MS = 50.0
+
+
+def unless_frozen(run, tmp_path):
+    """Return ``run(run_dir)``; run it once more if the whole machine froze meanwhile.
+
+    The test machine freezes for up to 196 ms every 120 s (swg_actuator.loop.witness):
+    sim_node then catches up, or slips beyond max_catch_up, and what a real-time run
+    compares lands tens of periods late.  A bare witness process tells such a freeze
+    from a fault of the loop (it stalls too).  An assertion that fails in a frozen
+    run counts as that freeze; the test fails if the machine froze in both runs.
+    """
+    froze = []
+    for attempt in range(2):
+        run_dir = tmp_path / f'run{attempt}'
+        run_dir.mkdir()
+        with MachineWitness() as witness:
+            try:
+                result = run(run_dir)
+            except AssertionError:
+                if witness.worst_ms() < FROZEN_MS:
+                    raise
+                result = None
+        if witness.worst_ms() < FROZEN_MS:
+            return result
+        froze.append(round(witness.worst_ms(), 1))
+    raise AssertionError(f'the machine froze in both runs (a bare process stalled {froze} ms)')
 
 
 def stamp_ns(stamp):

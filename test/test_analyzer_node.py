@@ -17,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from std_msgs.msg import Float64
 from swg_actuator.bag.reader import BagReader
 from swg_actuator.cli.analyze_bag import main as analyze_bag
+from swg_actuator.nodes.heap import heap_bytes
 
 ROOT = Path(__file__).resolve().parents[1]
 LAG_DEG = 23.0
@@ -104,6 +105,10 @@ def test_records_without_loss_publishes_lag_and_closes_on_sigint(ros_env, tmp_pa
     assert lags[-1] == pytest.approx(LAG_DEG, abs=0.2)          # deg, online
     rec = next(s for s in diags[-1].status if s.name.endswith('recorder'))
     assert rec.level == b'\x00', (rec.message, [(kv.key, kv.value) for kv in rec.values])
+    values = {kv.key: kv.value for kv in rec.values}
+    if heap_bytes():          # glibc: the recorder's own malloc figures (nodes/heap.py)
+        assert 1.0 < float(values['heap in_use MiB']) < 1000.0, values
+        assert float(values['heap free MiB']) >= 0.0
     # metadata.yaml complete after SIGINT, counts equal what was published: zero loss
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     counts = {t['topic_metadata']['name']: t['message_count']

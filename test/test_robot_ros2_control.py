@@ -20,12 +20,11 @@ and the tracking error is what the batch simulator predicts for the ideal stream
 
 import numpy as np
 import pytest
-from ros_harness import DOMAIN_ID, NodeProcess, Probe, stamp_ns
+from ros_harness import DOMAIN_ID, NodeProcess, Probe, stamp_ns, unless_frozen
 from sensor_msgs.msg import JointState
 from topic_based_system import (ControllerManagerLoop, hardware_info,
                                 JointTrajectoryStreamer, TopicBasedSystem, TrajectoryPoint)
 
-from swg_actuator.loop.witness import MachineWitness
 from swg_actuator.model.joints import O_EFFORT, O_POSITION, O_VELOCITY
 from swg_actuator.robot.batch import simulate_robot
 from swg_actuator.robot.description import load_robot_description
@@ -166,29 +165,10 @@ def _ideal_commands(stamps, start_ns):
 _MAX_DELAY = 3
 
 
-#: A stall of every process this long (ms) makes a real-time run no test of the loop.
-_FROZEN_MS = 50.0
-
-
 def _realtime_run(probe, tmp_path):
-    """Run in real time; once more if the whole machine froze during the first run.
-
-    The test machine freezes for up to 196 ms every 120 s (swg_actuator.loop.witness):
-    sim_node then catches up, or slips beyond max_catch_up, and the commands of that
-    span land tens of periods late, beyond the replays compared below.  A bare
-    witness process tells such a freeze from a fault of the loop (it stalls too).
-    """
-    froze = []
-    for attempt in range(2):
-        run_dir = tmp_path / f'run{attempt}'
-        run_dir.mkdir()
-        with MachineWitness() as witness:
-            result = _run(probe, run_dir, [], threshold=None,
-                          use_sim_time=False, settle_ns=500_000_000)
-        if witness.worst_ms() < _FROZEN_MS:
-            return result
-        froze.append(round(witness.worst_ms(), 1))
-    pytest.fail(f'the machine froze in both runs (a bare process stalled {froze} ms)')
+    return unless_frozen(lambda run_dir: _run(probe, run_dir, [], threshold=None,
+                                              use_sim_time=False, settle_ns=500_000_000),
+                         tmp_path)
 
 
 def test_realtime_trajectory_with_default_threshold(probe, tmp_path):

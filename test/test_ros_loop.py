@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 import numpy as np
 import pytest
-from ros_harness import level_of, NodeProcess, Probe, stamp_ns
+from ros_harness import level_of, NodeProcess, Probe, stamp_ns, unless_frozen
 from sensor_msgs.msg import JointState
 
 from swg_actuator.scenario import Scenario, simulate
@@ -126,23 +126,28 @@ def _start_realtime(probe, tmp, sp, timeout=0.3):
 
 
 def test_realtime_step_matches_batch_loosely(probe, tmp_path):
-    states = probe.collect(JointState, '/joint_states', _state)
-    sim, ctrl = _start_realtime(probe, tmp_path, STEP)
-    try:
-        probe.spin_until(lambda: any(s[2] != 0.0 for s in states), 30.0, 'the step response')
-        first = next(i for i, s in enumerate(states) if s[2] != 0.0)
-        probe.spin_until(lambda: len(states) > first + 600, 20.0, '0.6 s of response')
-    finally:
-        ctrl.stop()
-        sim.stop()
-        probe.drop_subscriptions()
-    live = np.array(states[first:first + 500])[:, 2]
     ref = _batch(STEP, 0.8)[:, 1]
     j = int(np.argmax(ref != 0.0))
-    err = np.max(np.abs(live - ref[j:j + 500]))
-    assert err <= REALTIME_TOL, err
-    assert abs(live[-1] - ref[j + 499]) <= 2e-3     # same settled value
-    assert np.ptp(live) > 0.03
+
+    def run(run_dir):
+        states = probe.collect(JointState, '/joint_states', _state)
+        sim, ctrl = _start_realtime(probe, run_dir, STEP)
+        try:
+            probe.spin_until(lambda: any(s[2] != 0.0 for s in states), 30.0,
+                             'the step response')
+            first = next(i for i, s in enumerate(states) if s[2] != 0.0)
+            probe.spin_until(lambda: len(states) > first + 600, 20.0, '0.6 s of response')
+        finally:
+            ctrl.stop()
+            sim.stop()
+            probe.drop_subscriptions()
+        live = np.array(states[first:first + 500])[:, 2]
+        err = np.max(np.abs(live - ref[j:j + 500]))
+        assert err <= REALTIME_TOL, err
+        assert abs(live[-1] - ref[j + 499]) <= 2e-3     # same settled value
+        assert np.ptp(live) > 0.03
+
+    unless_frozen(run, tmp_path)
 
 
 def _diag_levels(diags, name):

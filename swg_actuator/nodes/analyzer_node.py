@@ -27,6 +27,7 @@ from swg_actuator.analysis.worker import AnalysisWorker
 from swg_actuator.bag.recording import LOOP_TOPIC_TYPES, TopicRecorder
 from swg_actuator.bag.writer import BagWriteError, BagWriter, default_bag_path
 from swg_actuator.nodes import diagnostics as diag
+from swg_actuator.nodes.heap import HeapKeeper
 from swg_actuator.nodes.analyzer_support import (analysis_status, JointFeed, ParameterPoll,
                                                  PERIODIC_TOPICS, recorder_status,
                                                  resubscribe_silent, SilenceWatch)
@@ -88,16 +89,16 @@ class AnalyzerNode(Node):
         self._feed = JointFeed(self.worker, v['input_joint'], v['output_joint'])
         for name in sorted(self._recorded | set(self._feeds)):
             self._add_topic(name, known.get(name))
-        self._polls = []
+        self._heap = HeapKeeper()            # free heap pages go back now and then
+        self._polls = [self._heap]
         if v['ratio'] == 0.0:
             self._polls.append(ParameterPoll(self, 'sim_node', ['gear.ratio'],
                                              self._on_sim_ratio))
         if v['excitation_frequency'] == 0.0:
             self._polls.append(ParameterPoll(self, 'setpoint_node', ['frequency', 'waveform'],
                                              self._on_setpoint_params))
+        # steady: a fast simulated clock must not speed the analysis up, nor a paused one stop it
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        # steady clock: a simulated clock that runs fast must not make the analysis
-        # (and its CPU) run fast too, nor a paused one stop the diagnostics
         self._analysis_timer = self.create_timer(1.0 / v['publish_rate'], self.worker.request,
                                                  clock=steady)
         self._graph_timer = self.create_timer(0.25, self._on_graph_timer, clock=steady)
@@ -207,6 +208,7 @@ class AnalyzerNode(Node):
             now = self.get_clock().now()
             rec = recorder_status(self.recorder, self.params.values['record'], self.bag_path,
                                   now.nanoseconds, dict(self._publisher_counts))
+            rec.values += diag.key_values(self._heap.values())
             if self.recorder.writer is not None:
                 self.recorder.writer.set_custom_data(self.recorder.custom_data())
             self._diag_pub.publish(diag.diagnostic_array(now.to_msg(), [ana, rec]))
@@ -241,8 +243,7 @@ class AnalyzerNode(Node):
 
 def main(args=None):
     """Run analyzer_node until SIGINT/SIGTERM, then close the bag completely."""
-    return run_node(AnalyzerNode, 'analyzer_node', args, own_signals=True,
-                    reader_queues=True)     # recording queues beyond 5000 samples
+    return run_node(AnalyzerNode, 'analyzer_node', args, own_signals=True, reader_queues=True)
 
 
 if __name__ == '__main__':
