@@ -1,10 +1,11 @@
-"""The recorder's heap measures (swg_actuator.nodes.heap), each checked in a fresh process.
+"""The recorder's malloc figures (swg_actuator.nodes.heap) against what a process did.
 
-Malloc's state is per process and cannot be undone, so every case runs its own
-interpreter; each has a control (the same work without the measure) that shows the
-effect the measure is checked for.
+Malloc's state is per process, so the case runs its own interpreter and allocates
+through malloc itself: 200 MiB in 64 KiB blocks (below the mmap threshold, so from the
+arena), then frees all but the last, which keeps the top of the heap from shrinking.
 """
 
+import json
 from pathlib import Path
 import subprocess
 import sys
@@ -15,95 +16,35 @@ from swg_actuator.nodes import heap
 
 pytestmark = pytest.mark.skipif(not heap.heap_bytes(), reason='glibc >= 2.33 only')
 
-# Eight threads allocate at once; malloc_stats() prints one "Arena n:" line per arena.
-_ARENAS = '''
-import ctypes, sys, threading
-from swg_actuator.nodes import heap
-if sys.argv[1] == 'capped':
-    assert heap.limit_arenas(2, env={}) == 'malloc arenas capped at 2'
-libc = ctypes.CDLL('libc.so.6')
-libc.malloc.restype = ctypes.c_void_p
-start = threading.Barrier(8)
-held = []
-def work():
-    start.wait()
-    held.extend(libc.malloc(1000) for _ in range(2000))
-threads = [threading.Thread(target=work) for _ in range(8)]
-for t in threads:
-    t.start()
-for t in threads:
-    t.join()
-libc.malloc_stats()
-'''
-
-# 200 MiB in 64 KiB blocks (below the mmap threshold: from the arena), all freed but
-# the last, which keeps the heap's top from shrinking on its own.
-_TRIM = '''
-import ctypes, sys
+_SCRIPT = '''
+import ctypes, json
 from swg_actuator.nodes import heap
 libc = ctypes.CDLL('libc.so.6')
 libc.malloc.restype = ctypes.c_void_p
 libc.free.argtypes = [ctypes.c_void_p]
-libc.mallopt(-1, 256 * 1024)       # M_TRIM_THRESHOLD: fixed, as it adapts to frees
-def anon():
-    return int([l.split()[1] for l in open('/proc/self/status')
-                if l.startswith('RssAnon')][0]) / 1024
+libc.mallopt(-1, 256 * 1024)     # M_TRIM_THRESHOLD fixed (it adapts to frees otherwise)
+libc.mallopt(-3, 1024 * 1024)    # M_MMAP_THRESHOLD fixed: 64 KiB blocks from the arena
+out = [heap.heap_bytes()]
 blocks = [libc.malloc(65536) for _ in range(3200)]
-for b in blocks:
-    ctypes.memset(b, 1, 65536)
+out.append(heap.heap_bytes())
 for b in blocks[:-1]:
     libc.free(b)
-before = anon()
-done = heap.trim() if sys.argv[1] == 'trim' else False
-print(before, anon(), done, heap.heap_bytes()['free'] / 2**20)
+out.append(heap.heap_bytes())
+print(json.dumps(out))
 '''
 
 
-def _run(script, arg):
-    out = subprocess.run([sys.executable, '-c', script, arg], capture_output=True, text=True,
+def test_heap_figures_follow_the_allocations():
+    run = subprocess.run([sys.executable, '-c', _SCRIPT], capture_output=True, text=True,
                          timeout=60, cwd=Path(__file__).resolve().parents[1])
-    assert out.returncode == 0, out.stderr
-    return out
+    assert run.returncode == 0, run.stderr
+    start, held, freed = ({k: v / 2**20 for k, v in d.items()} for d in json.loads(run.stdout))
+    assert held['in_use'] - start['in_use'] == pytest.approx(200.0, abs=2.0)
+    assert freed['in_use'] - start['in_use'] == pytest.approx(0.0, abs=2.0)
+    assert freed['free'] - start['free'] == pytest.approx(200.0, abs=2.0)   # kept, not returned
 
 
-@pytest.mark.parametrize('mode', ['capped', 'default'])
-def test_limit_arenas_caps_the_arenas_threads_get(mode):
-    arenas = _run(_ARENAS, mode).stderr.count('Arena ')
-    if mode == 'capped':
-        assert arenas == 2, arenas
-    else:
-        assert arenas > 2, arenas       # the control: glibc's own cap is 8 per core
-
-
-def test_limit_arenas_leaves_the_users_choice():
-    assert heap.limit_arenas(2, env={'MALLOC_ARENA_MAX': '4'}) is None
-    assert heap.limit_arenas(2, env={'GLIBC_TUNABLES': 'glibc.malloc.arena_max=4'}) is None
-
-
-@pytest.mark.parametrize('mode', ['trim', 'control'])
-def test_trim_hands_free_pages_back(mode):
-    before, after, done, free_mib = _run(_TRIM, mode).stdout.split()
-    before, after = float(before), float(after)
-    assert before > 190.0                 # the freed blocks are still resident
-    assert float(free_mib) > 190.0        # ... and counted as free inside the arena
-    if mode == 'trim':
-        assert done == 'True'
-        assert before - after > 190.0, (before, after)
-    else:
-        assert before - after < 1.0, (before, after)
-
-
-def test_heap_keeper_trims_when_due_and_reports():
-    now = [100.0]
-    keeper = heap.HeapKeeper(every_s=30.0, clock=lambda: now[0])
-    keeper.poll()
-    assert keeper.trims == 0
-    now[0] = 130.0
-    keeper.poll()
-    keeper.poll()                           # not due again until 160 s
-    assert keeper.trims == 1
-    values = keeper.values()
-    assert values['heap trims'] == 1
-    assert values['heap in_use MiB'] > 0.0
-    assert set(values) == {'heap in_use MiB', 'heap free MiB', 'heap mmapped MiB',
-                           'heap trims', 'heap last trim ms'}
+def test_heap_values_are_the_figures_in_mib():
+    values = heap.heap_values()
+    assert set(values) == {'heap in_use MiB', 'heap free MiB', 'heap mmapped MiB'}
+    assert 0.5 < values['heap in_use MiB'] < 10_000.0

@@ -21,7 +21,6 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 
 from swg_actuator.nodes.fastdds import configure_fastdds
-from swg_actuator.nodes.heap import limit_arenas
 from swg_actuator.nodes.loop_thread import describe_error, loop_failures
 from swg_actuator.nodes.ros_params import warn_unknown_overrides
 from swg_actuator.schema import ParameterError
@@ -156,10 +155,8 @@ def run_node(factory, name, args=None, own_signals=False, schemas=None,
 
     Before rclpy starts, the process's Fast DDS profile is written
     (:func:`~swg_actuator.nodes.fastdds.configure_fastdds`: no shared-memory transport,
-    and with ``reader_queues`` reader queues beyond 5000 samples); with ``reader_queues``
-    (the recorder) malloc's arenas are capped too
-    (:func:`~swg_actuator.nodes.heap.limit_arenas`).  The node logs what was done at
-    start-up (debug level).
+    and with ``reader_queues`` reader queues beyond 5000 samples); the node logs what
+    was done at start-up (debug level).
 
     With ``own_signals`` SIGINT/SIGTERM raise KeyboardInterrupt instead of rclpy
     shutting the context down from its handler, so the publishers are still valid in
@@ -175,8 +172,6 @@ def run_node(factory, name, args=None, own_signals=False, schemas=None,
               file=sys.stderr, flush=True)
         return 2
     fastdds = configure_fastdds(reader_queues=reader_queues)
-    # The recorder's threads share two malloc arenas (heap.py): before any thread starts.
-    heap = limit_arenas() if reader_queues else None
     # A node that no longer answers (a thread blocked in a middleware call) can be
     # asked where: `kill -USR1 <pid>` prints every thread's Python stack to stderr.
     faulthandler.register(signal.SIGUSR1, all_threads=True)
@@ -208,8 +203,6 @@ def run_node(factory, name, args=None, own_signals=False, schemas=None,
         node = factory()
         node.get_logger().debug(f'Fast DDS: {fastdds.note}'
                                 + (f' ({fastdds.path})' if fastdds.path else ''))
-        if heap:
-            node.get_logger().debug(heap)
         warn_unknown_overrides(node)
         if hasattr(node, 'start'):
             node.start()
