@@ -67,7 +67,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from swg_actuator.bag.reader import BagReader  # noqa: E402
+from swg_actuator.bag.reader import BagError, BagReader  # noqa: E402
 from swg_actuator.bag.recording import header_stamp_ns  # noqa: E402
 from swg_actuator.bag.recover import main as recover  # noqa: E402
 from swg_actuator.nodes.fastdds import configure_fastdds  # noqa: E402
@@ -505,6 +505,11 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
               if n != 'analyzer_killed'}
     long_curve = {int(t // 60): round(m, 1) for t, m in rss['analyzer_long']}
     half = duration / 2.0
+
+    def halves(samples):
+        """Slope (MiB/h) over the first half (from --warmup) and over the second."""
+        return [_slope_mib_per_h([x for x in samples if x[0] < half], warmup),
+                _slope_mib_per_h(samples, half)]
     return {'duration_s': duration, 'kill_every_s': kill_every, 'kills': len(kills_ns),
             'window_s': window, 'kills_ns': kills_ns, 'removals_ns': removals_ns,
             'split_duration_s': split_duration, 'probe_states': len(probe.source_ns),
@@ -521,12 +526,8 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             'analyzer_long_rss_mib_per_minute': long_curve,
             'analyzer_long_anon_mib_per_minute': {int(t // 60): round(m, 1) for t, m in anon},
             # Levelling off: the fit over each half of the soak (the first from --warmup).
-            'analyzer_long_halves_mib_per_h': {
-                'rss': [_slope_mib_per_h([x for x in rss['analyzer_long'] if x[0] < half],
-                                         warmup),
-                        _slope_mib_per_h(rss['analyzer_long'], half)],
-                'anon': [_slope_mib_per_h([x for x in anon if x[0] < half], warmup),
-                         _slope_mib_per_h(anon, half)]},
+            'analyzer_long_halves_mib_per_h': {'rss': halves(rss['analyzer_long']),
+                                               'anon': halves(anon)},
             'analyzer_long_heap_mib_per_minute': _heap_curve(long_bag, wall_start_ns),
             'analyzer_long_rss_rises': _rss_rises(rss['analyzer_long'], kills_ns,
                                                   wall_start_ns, kill_every),
@@ -553,7 +554,7 @@ def _heap_curve(bag, start_ns):
                 if kv.get('bag_path') == str(bag) and 'heap in_use MiB' in kv:
                     out[int((m.log_time_ns - start_ns) // 60_000_000_000)] = [
                         float(kv['heap in_use MiB']), float(kv['heap free MiB'])]
-    except Exception:  # noqa: BLE001 - a figure of the soak, not its verdict
+    except (BagError, OSError):        # no complete bag: no curve (the loss figures say why)
         return {}
     return {k: v for k, v in sorted(out.items()) if k >= 0}
 

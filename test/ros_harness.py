@@ -61,16 +61,18 @@ def unless_frozen(run, tmp_path):
     for attempt in range(2):
         run_dir = tmp_path / f'run{attempt}'
         run_dir.mkdir()
+        result = failure = None
         with MachineWitness() as witness:
             try:
                 result = run(run_dir)
-            except AssertionError:
-                if witness.worst_ms() < FROZEN_MS:
-                    raise
-                result = None
-        if witness.worst_ms() < FROZEN_MS:
+            except AssertionError as exc:
+                failure = exc
+        worst = witness.worst_ms()
+        if worst < FROZEN_MS:
+            if failure is not None:
+                raise failure
             return result
-        froze.append(round(witness.worst_ms(), 1))
+        froze.append(round(worst, 1))
     raise AssertionError(f'the machine froze in both runs (a bare process stalled {froze} ms)')
 
 

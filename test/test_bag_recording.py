@@ -339,7 +339,7 @@ def test_sequence_numbers_restart_with_a_restarted_writer_and_ignore_history():
 
 
 def test_stamps_a_writer_never_published_are_no_loss_when_its_numbers_run_on():
-    # restarted recorders counted 135 "missing" gear_torque, gear_deflection and
+    # restarted recorders counted 133 "missing" gear_torque, gear_deflection and
     # joint_commands messages in an hour: sim_node publishes only the newest state of a
     # catch-up burst there, and the writer's numbers ran on across every such gap
     rec = TopicRecorder(None)

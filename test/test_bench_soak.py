@@ -3,13 +3,15 @@
 from pathlib import Path
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
+from rclpy.serialization import serialize_message
 
 from swg_actuator.bag.writer import BagWriter
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
-from bench_soak import (_bag_loss, _command_timeouts, _rss_rises, silent_topics,  # noqa: E402
-                        stall_figures, summary)
+from bench_soak import (_bag_loss, _command_timeouts, _heap_curve, _rss_rises,  # noqa: E402
+                        silent_topics, stall_figures, summary)
 
 MS = 1_000_000
 
@@ -146,3 +148,24 @@ def test_command_timeouts_in_normal_operation_and_where_memory_rose_are_reported
     rises = _rss_rises(samples, [s_ * 10**9 for s_ in (0, 30, 60)], 0, 30.0)
     assert rises == {'0-5s': 0.0, '5-10s': 0.0, '10-15s': 1.5, '15-20s': 0.0,
                      '20-25s': 0.2, '25-30s': 0.0}
+
+
+def test_heap_curve_takes_the_long_recorders_own_reports_per_minute(tmp_path):
+    bag = tmp_path / 'bag_long'
+    t0 = 1_000_000 * MS
+
+    def report(path, in_use):
+        st = DiagnosticStatus(name='analyzer_node: recorder', values=[
+            KeyValue(key='bag_path', value=str(path)),
+            KeyValue(key='heap in_use MiB', value=str(in_use)),
+            KeyValue(key='heap free MiB', value='3.5')])
+        return serialize_message(DiagnosticArray(status=[st]))
+    with BagWriter(bag) as w:
+        w.add_topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray')
+        for k, (path, mib) in enumerate([(bag, 40.0), (tmp_path / 'bag_007', 90.0),
+                                         (bag, 41.0), (bag, 44.0)]):
+            w.write('/diagnostics', report(path, mib), t0 + k * 40_000 * MS)
+    # 0 s and 40 s are minute 0 (the 90.0 at 40 s is the killed recorder's, in the same
+    # bag), 80 s minute 1, 120 s minute 2
+    assert _heap_curve(bag, t0) == {0: [40.0, 3.5], 1: [41.0, 3.5], 2: [44.0, 3.5]}
+    assert _heap_curve(tmp_path / 'none', t0) == {}

@@ -8,13 +8,13 @@ What they showed, measured on 2026-12-15 on a 2-core machine:
 
 * The recorder's resident memory follows its reader queues' high-water mark.  Fast
   DDS keeps a reader's sample memory pooled at the largest backlog it has seen (up to
-  ``MAX_QUEUE`` samples per topic); in a 1-hour soak the heap in use stayed at
-  44.0–44.4 MiB from minute 22 to 49 and rose to 49.7 MiB in the one 16-s span in
-  which the recorder fell up to 5.4 s behind, where it stayed.
+  ``MAX_QUEUE`` samples per topic); in a 1-hour soak the heap in use was 44.0–44.7
+  MiB at the end of every minute from 22 to 49 but one (46.5), and rose to 49.7 MiB in
+  the one 16-s span in which the recorder fell up to 5.4 s behind, where it stayed.
 * Its live heap does not grow with the peers that die: heaptrack showed 0.56 MiB
   more in use after 60 restarts of a peer than after 15.
 * glibc's own remedies were tried and are not used: two arenas
-  (``mallopt(M_ARENA_MAX, 2)``) with a ``malloc_trim(0)`` every 30 s (5–15 ms each)
+  (``mallopt(M_ARENA_MAX, 2)``) with a ``malloc_trim(0)`` every 30 s (5.3 ms median)
   kept malloc's claim on the system within 0.9 MiB over 77 peer restarts, but in the
   hour the recorder's 99th-percentile lag behind the loop went from 20 to 269 ms and
   that 5.4-s backlog lost 1671 states.
