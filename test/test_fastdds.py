@@ -131,9 +131,9 @@ def test_the_recorder_readers_give_sample_memory_back_and_the_rest_is_as_rmw_set
     user = {'XDG_CACHE_HOME': str(tmp_path), 'RMW_FASTRTPS_USE_QOS_FROM_XML': '0'}
     setup = configure_fastdds(user, reader_queues=True)
     assert user['RMW_FASTRTPS_USE_QOS_FROM_XML'] == '0' and 'as rmw sets it' in setup.note
-    assert configure_fastdds(dict(user)).path is not None       # other nodes: untouched
-    assert 'RMW_FASTRTPS_USE_QOS_FROM_XML' not in configure_fastdds(
-        {'XDG_CACHE_HOME': str(tmp_path)}) or True
+    other = {'XDG_CACHE_HOME': str(tmp_path)}
+    configure_fastdds(other)                                    # other nodes: untouched
+    assert 'RMW_FASTRTPS_USE_QOS_FROM_XML' not in other
 
 
 # A reader set up as the recorder's, left unspun while a backlog queues up, then
@@ -240,8 +240,7 @@ def test_the_recorder_gets_a_user_data_port_of_its_own(tmp_path):
         f'.//{NS}receiveBufferSize') is None
     # the user's transports keep their ports
     user = dict(env, FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
-    assert ET.parse(configure_fastdds(user, reader_queues=True).path).getroot().find(
-        f'{NS}participant') is None
+    assert _user_port(configure_fastdds(user, reader_queues=True).path) is None
 
 
 def test_old_one_process_profiles_are_removed(tmp_path):
