@@ -19,8 +19,7 @@ Reports:
 * whether analyzer_long's memory levels off: its RSS and anonymous memory
   (``RssAnon``: heaps and stacks, no mapped libraries) fitted over each half of the
   soak, and its malloc figures per minute (heap in use and kept free, from its own
-  /diagnostics in its bag: swg_actuator/nodes/heap.py), heap in use fitted over each
-  half too;
+  /diagnostics in its bag: swg_actuator/nodes/heap.py);
 * recorder loss per bag: the joint_states the sim published over the bag's span (header
   stamps taken by an independent probe) that the bag (after ``recover`` for a killed
   one) does not hold (a span the sim skipped after a slip is not counted), and the
@@ -511,8 +510,6 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
         """Slope (MiB/h) over the first half (from --warmup) and over the second."""
         return [_slope_mib_per_h([x for x in samples if x[0] < half], warmup),
                 _slope_mib_per_h(samples, half)]
-    heap = _heap_curve(long_bag, wall_start_ns)
-    heap_in_use = [(60.0 * k + 60.0, v[0]) for k, v in heap.items()]   # at each minute's end
     return {'duration_s': duration, 'kill_every_s': kill_every, 'kills': len(kills_ns),
             'window_s': window, 'kills_ns': kills_ns, 'removals_ns': removals_ns,
             'split_duration_s': split_duration, 'probe_states': len(probe.source_ns),
@@ -530,9 +527,8 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
             'analyzer_long_anon_mib_per_minute': {int(t // 60): round(m, 1) for t, m in anon},
             # Levelling off: the fit over each half of the soak (the first from --warmup).
             'analyzer_long_halves_mib_per_h': {'rss': halves(rss['analyzer_long']),
-                                               'anon': halves(anon),
-                                               'heap_in_use': halves(heap_in_use)},
-            'analyzer_long_heap_mib_per_minute': heap,
+                                               'anon': halves(anon)},
+            'analyzer_long_heap_mib_per_minute': _heap_curve(long_bag, wall_start_ns),
             'analyzer_long_rss_rises': _rss_rises(rss['analyzer_long'], kills_ns,
                                                   wall_start_ns, kill_every),
             'command_timeouts': _command_timeouts(text, wall_start_ns, wall_end_ns),
@@ -711,9 +707,7 @@ def summary(res):
     if halves:
         lines.append('analyzer_long slope MiB/h, first half / second half: RSS '
                      + ' / '.join(f'{v:+.1f}' for v in halves['rss']) + ', anonymous '
-                     + ' / '.join(f'{v:+.1f}' for v in halves['anon'])
-                     + (', heap in use ' + ' / '.join(f'{v:+.1f}' for v in halves['heap_in_use'])
-                        if 'heap_in_use' in halves else ''))
+                     + ' / '.join(f'{v:+.1f}' for v in halves['anon']))
     heap = res.get('analyzer_long_heap_mib_per_minute') or {}
     if heap:
         marks = sorted(heap)[::max(1, len(heap) // 6)] + [max(heap)]

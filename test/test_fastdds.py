@@ -76,10 +76,7 @@ def test_the_users_transport_choices_are_left_alone(tmp_path, extra, kept):
     # the recorder still gets its deep queues, and nothing about transports
     setup = configure_fastdds(dict(env), reader_queues=True)
     root = ET.parse(setup.path).getroot()
-    assert root.find(f'{NS}data_reader') is not None
-    assert root.find(f'{NS}transport_descriptors') is None
-    rtps = _rtps(setup.path)
-    assert [e.tag for e in rtps] == [f'{NS}builtin']       # rmw's discovery memory only
+    assert root.find(f'{NS}data_reader') is not None and root.find(f'{NS}participant') is None
 
 
 def test_a_child_process_starts_from_the_users_settings_not_the_parents_profile(tmp_path):
@@ -97,125 +94,6 @@ def test_a_child_process_starts_from_the_users_settings_not_the_parents_profile(
     mine.write_text('<profiles/>')
     user = {PROFILE_ENV: str(mine), 'XDG_CACHE_HOME': str(tmp_path)}
     assert configure_fastdds(user).path is None and user[PROFILE_ENV] == str(mine)
-
-
-def test_the_recorder_readers_give_sample_memory_back_and_the_rest_is_as_rmw_sets_it(
-        tmp_path):
-    env = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'XDG_CACHE_HOME': str(tmp_path)}
-    setup = configure_fastdds(env, reader_queues=True)
-    root = ET.parse(setup.path).getroot()
-    reader, writer = root.find(f'{NS}data_reader'), root.find(f'{NS}data_writer')
-    assert reader.find(f'{NS}historyMemoryPolicy').text == 'DYNAMIC'
-    # rmw leaves these to the profile once RMW_FASTRTPS_USE_QOS_FROM_XML=1
-    assert env['RMW_FASTRTPS_USE_QOS_FROM_XML'] == '1'
-    for e in (reader, writer):
-        assert e.find(f'{NS}qos/{NS}data_sharing/{NS}kind').text == 'OFF'
-    assert writer.find(f'{NS}historyMemoryPolicy').text == 'PREALLOCATED_WITH_REALLOC'
-    assert writer.find(f'{NS}qos/{NS}publishMode/{NS}kind').text == 'SYNCHRONOUS'
-    builtin = _rtps(setup.path).find(f'{NS}builtin')
-    for tag in ('readerHistoryMemoryPolicy', 'writerHistoryMemoryPolicy'):
-        assert builtin.find(f'{NS}{tag}').text == 'PREALLOCATED_WITH_REALLOC'
-    assert builtin.find(f'{NS}initialPeersList') is not None     # LOCALHOST still there
-    # a child starts without it, as without the profile
-    child = dict(env)
-    configure_fastdds(child)
-    assert 'RMW_FASTRTPS_USE_QOS_FROM_XML' not in child
-    # rmw's publication mode as the user chose it
-    for mode, kind in (('ASYNCHRONOUS', 'ASYNCHRONOUS'), ('AUTO', None), ('bogus', 'SYNCHRONOUS')):
-        e = dict(env, RMW_FASTRTPS_PUBLICATION_MODE=mode)
-        configure_fastdds(e, reader_queues=True)
-        w = ET.parse(e[PROFILE_ENV]).getroot().find(f'{NS}data_writer')
-        got = w.find(f'{NS}qos/{NS}publishMode/{NS}kind')
-        assert (got is None and kind is None) or got.text == kind, mode
-    # the user's own value is kept, and said
-    user = {'XDG_CACHE_HOME': str(tmp_path), 'RMW_FASTRTPS_USE_QOS_FROM_XML': '0'}
-    setup = configure_fastdds(user, reader_queues=True)
-    assert user['RMW_FASTRTPS_USE_QOS_FROM_XML'] == '0' and 'as rmw sets it' in setup.note
-    other = {'XDG_CACHE_HOME': str(tmp_path)}
-    configure_fastdds(other)                                    # other nodes: untouched
-    assert 'RMW_FASTRTPS_USE_QOS_FROM_XML' not in other
-
-
-# A reader set up as the recorder's, left unspun while a backlog queues up, then
-# drained: malloc's bytes in use (glibc mallinfo2) at the start, full and drained.
-_BACKLOG = r'''
-import json, sys, time
-from swg_actuator.nodes.fastdds import configure_fastdds
-configure_fastdds(reader_queues=True)
-import rclpy
-from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
-from swg_actuator.nodes.heap import heap_bytes
-rclpy.init()
-node = rclpy.create_node('backlog_reader')
-got = [0]
-node.create_subscription(JointState, '/backlog', lambda m: got.__setitem__(0, got[0] + 1),
-                         QoSProfile(depth=50000, reliability=ReliabilityPolicy.RELIABLE))
-use = lambda: heap_bytes()['in_use']
-print(json.dumps({'start': use()}), flush=True)
-sys.stdin.readline()            # the writer has all its samples acknowledged: queued here
-full = use()
-idle = time.monotonic()
-while time.monotonic() - idle < 1.0:
-    n = got[0]
-    rclpy.spin_once(node, timeout_sec=0.1)
-    if got[0] != n:
-        idle = time.monotonic()
-print(json.dumps({'full': full, 'drained': use(), 'taken': got[0]}), flush=True)
-'''
-
-
-@pytest.mark.parametrize('qos_from_xml', ['', '0'])
-def test_a_drained_backlog_gives_its_memory_back(tmp_path, qos_from_xml):
-    """The recorder's reader frees what a backlog took; rmw's history kept it (control).
-
-    With ``RMW_FASTRTPS_USE_QOS_FROM_XML=0`` rmw gives the reader its
-    ``PREALLOCATED_WITH_REALLOC`` history (what every recorder had): the pool stays
-    at the backlog's size after every sample was taken (measured +15 MiB for 30 000
-    samples, all of it still in use after the drain).
-    """
-    import json
-    import time
-    from rclpy.duration import Duration
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    n = 20000
-    env = dict(child_env(), XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=str(ROOT))
-    env.pop(PROFILE_ENV, None)
-    env.pop('RMW_FASTRTPS_USE_QOS_FROM_XML', None)
-    if qos_from_xml:
-        env['RMW_FASTRTPS_USE_QOS_FROM_XML'] = qos_from_xml
-    reader = subprocess.Popen([sys.executable, '-c', _BACKLOG], env=env, text=True,
-                              stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-    probe = Probe('backlog_writer')
-    try:
-        start = json.loads(reader.stdout.readline())['start']
-        pub = probe.node.create_publisher(
-            JointState, '/backlog', QoSProfile(depth=n, reliability=ReliabilityPolicy.RELIABLE))
-        probe.spin_until(lambda: pub.get_subscription_count() > 0, 60.0, 'the reader')
-        msg = JointState(name=[f'joint_{k}' for k in range(6)], position=[0.1] * 6,
-                         velocity=[0.2] * 6, effort=[0.3] * 6)
-        for k in range(n):
-            msg.header.stamp.nanosec = k
-            pub.publish(msg)
-            if k % 50 == 49:
-                # paced: a burst overflows the reader's socket, and a lost sample is
-                # repaired only at the writer's next heartbeat (every 3 s)
-                time.sleep(0.002)
-        assert pub.wait_for_all_acked(Duration(seconds=60.0)), 'the reader acknowledged'
-        reader.stdin.write('take\n')
-        reader.stdin.flush()
-        out = json.loads(reader.stdout.readline())
-    finally:
-        probe.close()
-        reader.kill()
-        reader.wait()
-    assert out['taken'] == n
-    mib = {k: (out[k] - start) / 2**20 for k in ('full', 'drained')}
-    assert mib['full'] > 5.0, mib                       # the backlog took memory
-    if qos_from_xml:
-        assert mib['drained'] > 0.75 * mib['full'], mib      # rmw's pool keeps it
-    else:
-        assert mib['drained'] < 0.25 * mib['full'], mib      # given back
 
 
 def _user_port(path):
@@ -240,7 +118,8 @@ def test_the_recorder_gets_a_user_data_port_of_its_own(tmp_path):
         f'.//{NS}receiveBufferSize') is None
     # the user's transports keep their ports
     user = dict(env, FASTDDS_BUILTIN_TRANSPORTS='UDPv4')
-    assert _user_port(configure_fastdds(user, reader_queues=True).path) is None
+    assert ET.parse(configure_fastdds(user, reader_queues=True).path).getroot().find(
+        f'{NS}participant') is None
 
 
 def test_old_one_process_profiles_are_removed(tmp_path):

@@ -30,7 +30,7 @@ from swg_actuator.nodes import diagnostics as diag
 from swg_actuator.nodes.analyzer_support import (analysis_status, JointFeed, ParameterPoll,
                                                  PERIODIC_TOPICS, recorder_status,
                                                  resubscribe_silent, SilenceWatch)
-from swg_actuator.nodes.heap import HeapTrimmer
+from swg_actuator.nodes.heap import heap_values
 from swg_actuator.nodes.node_parameters import ANALYZER_NODE_SCHEMA
 from swg_actuator.nodes.recorder_loop import decoder_for, offers, RecorderLoop
 from swg_actuator.nodes.ros_params import SchemaParameters
@@ -89,8 +89,7 @@ class AnalyzerNode(Node):
         self._feed = JointFeed(self.worker, v['input_joint'], v['output_joint'])
         for name in sorted(self._recorded | set(self._feeds)):
             self._add_topic(name, known.get(name))
-        self._heap = HeapTrimmer()        # free heap pages go back every 30 s
-        self._polls = [self._heap]
+        self._polls = []
         if v['ratio'] == 0.0:
             self._polls.append(ParameterPoll(self, 'sim_node', ['gear.ratio'],
                                              self._on_sim_ratio))
@@ -208,7 +207,7 @@ class AnalyzerNode(Node):
             now = self.get_clock().now()
             rec = recorder_status(self.recorder, self.params.values['record'], self.bag_path,
                                   now.nanoseconds, dict(self._publisher_counts))
-            rec.values += diag.key_values(self._heap.values())     # malloc's own figures
+            rec.values += diag.key_values(heap_values())     # malloc's own figures
             if self.recorder.writer is not None:
                 self.recorder.writer.set_custom_data(self.recorder.custom_data())
             self._diag_pub.publish(diag.diagnostic_array(now.to_msg(), [ana, rec]))

@@ -38,21 +38,6 @@ in a private per-user directory:
   default 208 KiB, dropped 66–165 datagrams at such starts in a soak (``ss -m``,
   ``d``), each then repaired by the writer.  It asks for
   :data:`RECORDER_RECEIVE_BUFFER`; Linux caps that at ``net.core.rmem_max``.
-* **Sample memory given back after a backlog** (the recorder).  rmw_fastrtps gives
-  every reader a ``PREALLOCATED_WITH_REALLOC`` history: each topic's pool of samples
-  stays at the largest backlog that topic has had, so the recorder's memory rose in
-  steps with each new largest backlog (a reader behind by 30 000 JointState samples
-  kept +15 MiB of heap after it had taken them all; ``test_fastdds.py``).  Its readers
-  get a ``DYNAMIC`` history, which frees a sample when it is taken; what one topic's
-  backlog freed serves the next backlog of any topic.  rmw applies a profile's memory
-  policy only with ``RMW_FASTRTPS_USE_QOS_FROM_XML=1``, and then leaves every other
-  setting it would force to the profile too, so the profile sets those as rmw does
-  (``rmw_fastrtps_shared_cpp`` 8.4: ``participant.cpp``, ``publisher.cpp``,
-  ``subscription.cpp``): builtin discovery histories and writers
-  ``PREALLOCATED_WITH_REALLOC``, data sharing off, writers' publish mode from
-  ``RMW_FASTRTPS_PUBLICATION_MODE`` (``SYNCHRONOUS`` unless set).  A user's own
-  ``RMW_FASTRTPS_USE_QOS_FROM_XML`` is kept: with another value than 1 the readers
-  have rmw's history.
 
 Nothing is changed when another RMW is selected, when the user set a profiles file,
 or when the directory cannot be written; the transports are left alone when the user
@@ -89,8 +74,6 @@ _NAME = re.compile(r'fastdds_[0-9a-f]{16}(_p\d+)?\.xml')
 _PORT_FILE_MAX_AGE_S = 24 * 3600.0
 
 _READER = """  <data_reader profile_name="swg_recorder_reader" is_default_profile="true">
-    <historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>
-    <qos><data_sharing><kind>OFF</kind></data_sharing></qos>
     <topic>
       <resourceLimitsQos>
         <max_samples>{limit}</max_samples>
@@ -101,22 +84,6 @@ _READER = """  <data_reader profile_name="swg_recorder_reader" is_default_profil
     </topic>
   </data_reader>
 """
-
-#: Writers as rmw_fastrtps makes them when it does not leave QoS to the XML.
-_WRITER = """  <data_writer profile_name="swg_recorder_writer" is_default_profile="true">
-    <historyMemoryPolicy>PREALLOCATED_WITH_REALLOC</historyMemoryPolicy>
-    <qos>{publish_mode}<data_sharing><kind>OFF</kind></data_sharing></qos>
-  </data_writer>
-"""
-_PUBLISH_MODE = '<publishMode><kind>{}</kind></publishMode>'
-#: rmw's discovery histories ("allow reallocation to support discovery messages bigger
-#: than 5000 bytes"), set by rmw only when it does not leave QoS to the XML.
-_BUILTIN_MEMORY = """
-        <readerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</readerHistoryMemoryPolicy>
-        <writerHistoryMemoryPolicy>PREALLOCATED_WITH_REALLOC</writerHistoryMemoryPolicy>"""
-_QOS_FROM_XML_ENV = 'RMW_FASTRTPS_USE_QOS_FROM_XML'
-#: Set when this module set RMW_FASTRTPS_USE_QOS_FROM_XML, so a child starts without it.
-_SET_QOS_FROM_XML_ENV = 'SWG_SET_QOS_FROM_XML'
 
 _TRANSPORT = """  <transport_descriptors>
     <transport_descriptor>
@@ -132,22 +99,15 @@ _TRANSPORT = """  <transport_descriptors>
   </participant>
 """
 
-_BUILTIN = """
-      <builtin>{}
-      </builtin>"""
 _LOCALHOST_BUILTIN = """
+      <builtin>
         <metatrafficUnicastLocatorList>
           <locator><udpv4><address>0.0.0.0</address><port>0</port></udpv4></locator>
         </metatrafficUnicastLocatorList>
         <initialPeersList>
 {peers}
-        </initialPeersList>"""
-#: The participant when the transports are the user's: only rmw's discovery histories.
-_MEMORY_ONLY = """  <participant profile_name="swg_participant" is_default_profile="true">
-    <rtps>{builtin}
-    </rtps>
-  </participant>
-"""
+        </initialPeersList>
+      </builtin>"""
 
 
 class FastDdsSetup(NamedTuple):
@@ -158,13 +118,11 @@ class FastDdsSetup(NamedTuple):
     note: str
 
 
-def _transport_section(env, user_port='', buffers='', memory=''):
+def _transport_section(env, user_port='', buffers=''):
     """Return (XML or '', range to set or None, note) for the transports.
 
     ``user_port``: the participant's user-data locator XML, if it gets one;
-    ``buffers``: socket buffer sizes of the UDP transport, if set;
-    ``memory``: builtin history memory policies, if set (they go into the transports'
-    participant profile; without one, the caller writes them on their own).
+    ``buffers``: socket buffer sizes of the UDP transport, if set.
     """
     if env.get(KEEP_SHM_ENV, '') == '1':
         return '', None, f'shared memory kept ({KEEP_SHM_ENV}=1)'
@@ -182,11 +140,11 @@ def _transport_section(env, user_port='', buffers='', memory=''):
                           f'</locator>' for p in peers)
         xml = _TRANSPORT.format(
             peers_range='\n      <maxInitialPeersRange>32</maxInitialPeersRange>',
-            builtin=_BUILTIN.format(memory + _LOCALHOST_BUILTIN.format(peers=lines)),
-            user_port=user_port, buffers=buffers)
+            builtin=_LOCALHOST_BUILTIN.format(peers=lines), user_port=user_port,
+            buffers=buffers)
         return xml, 'SYSTEM_DEFAULT', 'UDPv4 only; LOCALHOST discovery set in the profile'
-    return (_TRANSPORT.format(peers_range='', builtin=_BUILTIN.format(memory) if memory else '',
-                              user_port=user_port, buffers=buffers), None, 'UDPv4 only')
+    return (_TRANSPORT.format(peers_range='', builtin='', user_port=user_port,
+                              buffers=buffers), None, 'UDPv4 only')
 
 
 #: Receive buffer asked for the recorder's sockets (B); the kernel caps it at
@@ -242,18 +200,6 @@ def _forget_inherited(env):
         del env[PROFILE_ENV]
         if _USER_RANGE_ENV in env:
             env[_RANGE_ENV] = env.pop(_USER_RANGE_ENV)
-        if env.pop(_SET_QOS_FROM_XML_ENV, None) is not None:
-            env.pop(_QOS_FROM_XML_ENV, None)
-
-
-def _recorder_endpoints(env):
-    """Return the recorder's reader and writer profiles (module docstring: why)."""
-    mode = env.get('RMW_FASTRTPS_PUBLICATION_MODE', '').strip()
-    # rmw: ASYNCHRONOUS and SYNCHRONOUS as named, AUTO leaves Fast DDS's own choice,
-    # anything else (unset included) is SYNCHRONOUS
-    kind = {'ASYNCHRONOUS': 'ASYNCHRONOUS', 'AUTO': None}.get(mode, 'SYNCHRONOUS')
-    return (_READER.format(limit=MAX_QUEUE)
-            + _WRITER.format(publish_mode=_PUBLISH_MODE.format(kind) if kind else ''))
 
 
 def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsSetup:
@@ -266,10 +212,9 @@ def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsS
     env : dict, optional
         Environment to read and update (default ``os.environ``).
     reader_queues : bool
-        Also let readers queue up to :data:`~swg_actuator.bag.qos.MAX_QUEUE` samples
-        in memory they give back once taken (``RMW_FASTRTPS_USE_QOS_FROM_XML=1`` unless
-        the user set it), and give user traffic a port of its own when the transports
-        are this module's (analyzer_node's recorder).
+        Also let readers queue up to :data:`~swg_actuator.bag.qos.MAX_QUEUE` samples,
+        and give user traffic a port of its own when the transports are this
+        module's (analyzer_node's recorder).
     cache_dir : str or Path, optional
         Where to write the file (default ``$XDG_CACHE_HOME/swg_actuator`` or
         ``~/.cache/swg_actuator``, created mode 0700).
@@ -291,16 +236,11 @@ def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsS
     except ValueError:
         domain = 0                 # rcl refuses it with its own message
     port = fresh_udp_port(domain) if reader_queues else None
-    memory = _BUILTIN_MEMORY if reader_queues else ''
     transport, new_range, note = _transport_section(
         env, '' if port is None else _USER_PORT.format(port=port),
-        _BUFFERS.format(n=RECORDER_RECEIVE_BUFFER) if reader_queues else '', memory)
+        _BUFFERS.format(n=RECORDER_RECEIVE_BUFFER) if reader_queues else '')
     port = port if transport else None        # the user's transports: their ports too
-    body = transport
-    if reader_queues:
-        if not transport:
-            body += _MEMORY_ONLY.format(builtin=_BUILTIN.format(memory))
-        body += _recorder_endpoints(env)
+    body = transport + (_READER.format(limit=MAX_QUEUE) if reader_queues else '')
     if not body:
         return FastDdsSetup(None, True, note)
     text = ('<?xml version="1.0" encoding="UTF-8"?>\n'
@@ -326,10 +266,4 @@ def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsS
     if new_range is not None:
         env[_USER_RANGE_ENV] = env.get(_RANGE_ENV, '')
         env[_RANGE_ENV] = new_range
-    if reader_queues:
-        if _QOS_FROM_XML_ENV not in env:
-            env[_QOS_FROM_XML_ENV] = env[_SET_QOS_FROM_XML_ENV] = '1'
-        elif env[_QOS_FROM_XML_ENV] != '1':
-            note += f'; reader history as rmw sets it ({_QOS_FROM_XML_ENV}=' \
-                    f'{env[_QOS_FROM_XML_ENV]})'
     return FastDdsSetup(path, not transport, note)

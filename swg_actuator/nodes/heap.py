@@ -24,13 +24,9 @@ Empty on a C library other than glibc ≥ 2.33 (no ``mallinfo2``).
 
 import ctypes
 import ctypes.util
-import time
 from typing import Dict
 
-__all__ = ['heap_bytes', 'heap_values', 'trim', 'HeapTrimmer', 'TRIM_EVERY_S']
-
-#: Seconds between two trims of the recorder's heap.
-TRIM_EVERY_S = 30.0
+__all__ = ['heap_bytes', 'heap_values']
 
 
 class _MallInfo2(ctypes.Structure):
@@ -41,18 +37,18 @@ class _MallInfo2(ctypes.Structure):
         'uordblks', 'fordblks', 'keepcost')]
 
 
-def _glibc(name, restype):
-    """Return glibc's function ``name`` (ctypes), None where there is none."""
+def _mallinfo2():
+    """Return glibc's ``mallinfo2`` as a ctypes function, None where there is none."""
     try:
-        fn = getattr(ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6'), name)
+        libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6')
+        fn = libc.mallinfo2
     except (OSError, AttributeError):
         return None
-    fn.restype = restype
+    fn.restype = _MallInfo2
     return fn
 
 
-_MALLINFO2 = _glibc('mallinfo2', _MallInfo2)
-_MALLOC_TRIM = _glibc('malloc_trim', ctypes.c_int)
+_MALLINFO2 = _mallinfo2()
 
 
 def heap_bytes() -> Dict[str, int]:
@@ -69,46 +65,3 @@ def heap_bytes() -> Dict[str, int]:
 def heap_values() -> Dict[str, float]:
     """Return :func:`heap_bytes` as diagnostics values (MiB, 2 decimals)."""
     return {f'heap {k} MiB': round(v / 2**20, 2) for k, v in heap_bytes().items()}
-
-
-def trim() -> bool:
-    """Hand every arena's wholly free pages back to the system (glibc's malloc_trim, pad 0).
-
-    glibc otherwise gives back only the top of the main heap: pages freed inside an
-    arena (a thread's, or below a live block) stay resident.  Returns whether any
-    memory was released (False where there is no glibc).
-    """
-    return bool(_MALLOC_TRIM(ctypes.c_size_t(0))) if _MALLOC_TRIM is not None else False
-
-
-class HeapTrimmer:
-    """Trim the heap every ``every_s`` seconds (steady clock) and report malloc's figures.
-
-    :meth:`poll` is cheap when no trim is due; call it from a timer of the node's
-    executor, never from a loop thread (a trim takes each arena's lock in turn).
-    """
-
-    def __init__(self, every_s: float = TRIM_EVERY_S, clock=time.monotonic):
-        self._every = float(every_s)
-        self._clock = clock
-        self._next = clock() + self._every
-        self.trims = 0
-        self.last_ms = 0.0         # duration of the latest trim
-
-    def poll(self) -> None:
-        """Trim if due."""
-        now = self._clock()
-        if now < self._next:
-            return
-        self._next = now + self._every
-        t0 = time.perf_counter()
-        trim()
-        self.last_ms = (time.perf_counter() - t0) * 1e3
-        self.trims += 1
-
-    def values(self) -> Dict[str, float]:
-        """Return :func:`heap_values` with the trim count and the latest trim's ms."""
-        out = heap_values()
-        if out:
-            out.update({'heap trims': self.trims, 'heap last trim ms': round(self.last_ms, 2)})
-        return out
