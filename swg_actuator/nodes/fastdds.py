@@ -1,6 +1,6 @@
 """Fast DDS settings of this package's node processes, made before rclpy starts.
 
-Two settings, written as one default profiles file (``FASTRTPS_DEFAULT_PROFILES_FILE``)
+These settings, written as one default profiles file (``FASTRTPS_DEFAULT_PROFILES_FILE``)
 in a private per-user directory:
 
 * **No shared-memory transport** (every node).  A process killed while it holds a
@@ -21,8 +21,17 @@ in a private per-user directory:
   sample when it enters its queue, and Fast DDS caps a reader at 5000 samples
   (``max_samples``) whatever depth rclpy asks for: a recorder that falls 5 s behind
   a 1 kHz topic would lose samples.  ``max_samples`` goes up to
-  :data:`~swg_actuator.bag.qos.MAX_QUEUE`; memory is taken only as samples queue up
-  (``allocated_samples`` 100).
+  :data:`~swg_actuator.bag.qos.MAX_QUEUE`.
+* **Reader queues allocated at the start** (the recorder).  rmw_fastrtps gives every
+  reader a ``PREALLOCATED_WITH_REALLOC`` history: its sample pool grows to the largest
+  backlog the reader has seen and never shrinks, so a recorder's memory rose in steps,
+  one with each new deepest backlog, for as long as it ran.  Each recording reader's
+  pool now holds :data:`~swg_actuator.bag.qos.RECORD_DEPTH` samples from the start
+  (``allocated_samples``; about 0.45 KiB per JointState sample, 4.3 MiB per topic):
+  a backlog up to the queue's live depth takes no new memory.  Readers that never
+  queue much keep small pools (:data:`SMALL_POOL_READERS`: rmw's service and client
+  readers and its graph topic, which look up these profile names first, and the
+  recorder's event topics).
 * **A user-data port of its own** (the recorder, with the UDP transport above).  Fast
   DDS numbers a process's participant with the lowest free id, and its ports follow
   from it: a recorder started after one that was SIGKILLed gets the dead one's ports,
@@ -55,9 +64,10 @@ import time
 from typing import NamedTuple, Optional
 from xml.sax.saxutils import escape
 
-from swg_actuator.bag.qos import MAX_QUEUE
+from swg_actuator.bag.qos import MAX_QUEUE, RECORD_DEPTH
 
-__all__ = ['FastDdsSetup', 'configure_fastdds', 'PROFILE_ENV', 'KEEP_SHM_ENV']
+__all__ = ['FastDdsSetup', 'configure_fastdds', 'PROFILE_ENV', 'KEEP_SHM_ENV', 'RECORDER_POOL',
+           'SMALL_POOL_READERS', 'SMALL_POOL']
 
 #: Fast DDS 2.x (Jazzy) default profiles file.
 PROFILE_ENV = 'FASTRTPS_DEFAULT_PROFILES_FILE'
@@ -73,17 +83,40 @@ _NAME = re.compile(r'fastdds_[0-9a-f]{16}(_p\d+)?\.xml')
 #: A file with a port of its own is one process's: removed once older than this (s).
 _PORT_FILE_MAX_AGE_S = 24 * 3600.0
 
-_READER = """  <data_reader profile_name="swg_recorder_reader" is_default_profile="true">
+_READER = """  <data_reader profile_name="{name}"{default}>
     <topic>
       <resourceLimitsQos>
         <max_samples>{limit}</max_samples>
         <max_instances>10</max_instances>
         <max_samples_per_instance>{limit}</max_samples_per_instance>
-        <allocated_samples>100</allocated_samples>
+        <allocated_samples>{allocated}</allocated_samples>
       </resourceLimitsQos>
     </topic>
   </data_reader>
 """
+#: Samples a recording reader's pool holds from its creation (Fast DDS
+#: ``allocated_samples``): the live part of a recording queue.
+RECORDER_POOL = RECORD_DEPTH
+#: Data-reader profiles kept at a small pool (:data:`SMALL_POOL`) in the recorder's
+#: process.  rmw_fastrtps_cpp looks a reader's QoS up under ``service`` / ``client``
+#: for a service's or client's reader (``rmw_service.cpp``, ``rmw_client.cpp``), and
+#: under a topic's fully qualified ROS name (its graph topic: ``ros_discovery_info``).
+#: Measured on 2026-12-21 with rmw_fastrtps_cpp 8.4.3: a node's creation took 39.6 MiB
+#: of heap with every reader at :data:`RECORDER_POOL`, 6.3 MiB with these small, as
+#: with no pool at all.  The two topics are ones the recorder records that carry
+#: events, not a 1 kHz stream.
+SMALL_POOL_READERS = ('service', 'client', 'ros_discovery_info',
+                      '/diagnostics', '/parameter_events')
+SMALL_POOL = 100
+
+
+def _reader_profiles():
+    """Return the data-reader profiles of the recorder's process (XML)."""
+    default = _READER.format(name='swg_recorder_reader', default=' is_default_profile="true"',
+                             limit=MAX_QUEUE, allocated=RECORDER_POOL)
+    return default + ''.join(_READER.format(name=escape(n), default='', limit=MAX_QUEUE,
+                                            allocated=SMALL_POOL)
+                             for n in SMALL_POOL_READERS)
 
 _TRANSPORT = """  <transport_descriptors>
     <transport_descriptor>
@@ -213,7 +246,7 @@ def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsS
         Environment to read and update (default ``os.environ``).
     reader_queues : bool
         Also let readers queue up to :data:`~swg_actuator.bag.qos.MAX_QUEUE` samples,
-        and give user traffic a port of its own when the transports are this
+        with :data:`RECORDER_POOL` of them allocated at the start, and give user traffic a port of its own when the transports are this
         module's (analyzer_node's recorder).
     cache_dir : str or Path, optional
         Where to write the file (default ``$XDG_CACHE_HOME/swg_actuator`` or
@@ -240,7 +273,7 @@ def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsS
         env, '' if port is None else _USER_PORT.format(port=port),
         _BUFFERS.format(n=RECORDER_RECEIVE_BUFFER) if reader_queues else '')
     port = port if transport else None        # the user's transports: their ports too
-    body = transport + (_READER.format(limit=MAX_QUEUE) if reader_queues else '')
+    body = transport + (_reader_profiles() if reader_queues else '')
     if not body:
         return FastDdsSetup(None, True, note)
     text = ('<?xml version="1.0" encoding="UTF-8"?>\n'
