@@ -118,6 +118,7 @@ def _reader_profiles():
                                             allocated=SMALL_POOL)
                              for n in SMALL_POOL_READERS)
 
+
 _TRANSPORT = """  <transport_descriptors>
     <transport_descriptor>
       <transport_id>swg_udpv4</transport_id>
@@ -246,8 +247,9 @@ def configure_fastdds(env=None, reader_queues=False, cache_dir=None) -> FastDdsS
         Environment to read and update (default ``os.environ``).
     reader_queues : bool
         Also let readers queue up to :data:`~swg_actuator.bag.qos.MAX_QUEUE` samples,
-        with :data:`RECORDER_POOL` of them allocated at the start, and give user traffic a port of its own when the transports are this
-        module's (analyzer_node's recorder).
+        with :data:`RECORDER_POOL` of them allocated at the start, and give user
+        traffic a port of its own when the transports are this module's
+        (analyzer_node's recorder).
     cache_dir : str or Path, optional
         Where to write the file (default ``$XDG_CACHE_HOME/swg_actuator`` or
         ``~/.cache/swg_actuator``, created mode 0700).
