@@ -13,7 +13,8 @@ acknowledges a sample when it enters the queue, and a sample arriving at a full 
 evicts the oldest unread one without a word.  Fast DDS limits a reader to 5000 samples
 (its default ``max_samples``) whatever the depth asked for;
 :func:`swg_actuator.nodes.fastdds.configure_fastdds` lifts that limit for the
-recorder's process before rclpy starts.
+recorder's process before rclpy starts, and gives each of its readers a sample pool
+of ``RECORD_DEPTH`` from the start, so that a backlog does not raise its memory.
 """
 
 from contextlib import ExitStack
