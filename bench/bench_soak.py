@@ -1,6 +1,6 @@
 """Soak of the live loop while a recording reader is killed every 30 s.
 
-Starts sim_node (1 kHz), controller_node, setpoint_node and two recording analyzers as
+Starts sim_node (1 kHz; ``--rate``), controller_node, setpoint_node and two recording analyzers as
 real processes in an isolated domain (as bench/bench_loop.py does) and runs for
 ``--duration`` s (default 600; ``--duration 3600`` for the 1-hour soak):
 
@@ -380,8 +380,8 @@ class _Probe:
 
 
 def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
-        restart_delay=2.0, warmup=60.0, window=1.0):
-    """Run the soak and return the figures as a dict."""
+        restart_delay=2.0, warmup=60.0, window=1.0, rate=1000.0):
+    """Run the soak (the loop at ``rate`` Hz) and return the figures as a dict."""
     domain = (os.getpid() % 100) + 1
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONPATH=str(ROOT))
@@ -396,9 +396,10 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     probe = _Probe(node)
     probe.loop.start()
     witness = MachineWitness(out / 'witness.txt').start()
-    procs = {'sim_node': _start('sim_node', ['-p', 'rate:=1000.0'], env, log),
+    procs = {'sim_node': _start('sim_node', ['-p', f'rate:={float(rate)}'], env, log),
              'controller_node': _start('controller_node', [], env, log),
-             'setpoint_node': _start('setpoint_node', ['-p', 'amplitude:=0.05'], env, log)}
+             'setpoint_node': _start('setpoint_node', ['-p', 'amplitude:=0.05',
+                                                       '-p', f'rate:={float(rate)}'], env, log)}
     long_bag = out / 'bag_long'
     procs['analyzer_long'] = _start('analyzer_node', [
         '-r', '__node:=analyzer_long', '-p', f'bag_path:={long_bag}',
@@ -499,6 +500,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     witness_stalls = witness.stalls()
     stalls = stall_figures(probe.source_ns, kills_ns, kill_every, window, probe.stamps,
                            np.unique(np.concatenate(seen)),
+                           period_ns=round(1e9 / rate),
                            span_ns=(wall_start_ns, wall_end_ns), removals_ns=removals_ns,
                            witness=witness_stalls)
     slopes = {n: _slope_mib_per_h(s, warmup) for n, s in rss.items()
@@ -510,7 +512,8 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
         """Slope (MiB/h) over the first half (from --warmup) and over the second."""
         return [_slope_mib_per_h([x for x in samples if x[0] < half], warmup),
                 _slope_mib_per_h(samples, half)]
-    return {'duration_s': duration, 'kill_every_s': kill_every, 'kills': len(kills_ns),
+    return {'duration_s': duration, 'rate_hz': rate, 'kill_every_s': kill_every,
+            'kills': len(kills_ns),
             'window_s': window, 'kills_ns': kills_ns, 'removals_ns': removals_ns,
             'split_duration_s': split_duration, 'probe_states': len(probe.source_ns),
             'loop_deaths': deaths, 'exit_codes': exits, 'tracebacks': text.count('Traceback'),
@@ -636,7 +639,8 @@ def summary(res):
     """Return the few lines a reader of the soak wants (totals over the killed bags)."""
     killed = res['bags_killed']
     hung = [n for n, c in (res.get('exit_codes') or {}).items() if c == 'hung']
-    lines = [f"soak {res['duration_s']:.0f} s, {res['kills']} kills: loop deaths "
+    lines = [f"soak {res['duration_s']:.0f} s at {res.get('rate_hz', 1000.0):g} Hz, "
+             f"{res['kills']} kills: loop deaths "
              f"{res['loop_deaths'] or 0}, hung on SIGINT {hung or 0}, tracebacks "
              f"{res['tracebacks']}"]
     lines += silent_topics(res)
@@ -731,19 +735,25 @@ def main(argv=None):
                     help='memory slopes are fitted from this time on (s)')
     ap.add_argument('--window', type=float, default=1.0,
                     help='stall window after each kill (s)')
+    ap.add_argument('--rate', type=float, default=1000.0,
+                    help="sim_node's and setpoint_node's rate (Hz; 100-5000, as sim_node "
+                         'allows); a machine whose two cores the 1 kHz soak saturates '
+                         'measures the memory at a lower rate')
     ap.add_argument('--out', default=None, help='directory for the bags')
     ap.add_argument('--json', default=None, help='write the figures here')
     args = ap.parse_args(argv)
     if not (args.duration > 0 and args.kill_every > args.restart_delay >= 0
-            and args.split_duration > 0 and 0 < args.window < args.kill_every / 2):
+            and args.split_duration > 0 and 0 < args.window < args.kill_every / 2
+            and 100.0 <= args.rate <= 5000.0):
         print(f'bench_soak: --duration {args.duration} / --kill-every {args.kill_every} / '
               f'--restart-delay {args.restart_delay} / --split-duration '
-              f'{args.split_duration} / --window {args.window} refused: need duration > 0, '
-              'kill-every > restart-delay >= 0, split-duration > 0, '
-              '0 < window < kill-every / 2', file=sys.stderr)
+              f'{args.split_duration} / --window {args.window} / --rate {args.rate} '
+              'refused: need duration > 0, kill-every > restart-delay >= 0, '
+              'split-duration > 0, 0 < window < kill-every / 2, 100 <= rate <= 5000',
+              file=sys.stderr)
         return 2
     res = run(args.duration, args.kill_every, args.out, args.split_duration,
-              args.restart_delay, args.warmup, args.window)
+              args.restart_delay, args.warmup, args.window, args.rate)
     print(json.dumps(res, indent=1))
     print(summary(res))
     if args.json:
