@@ -238,3 +238,124 @@ def test_a_real_recorder_listens_on_its_own_port_with_a_deep_buffer(tmp_path):
     # Linux reports twice what was set, at most twice net.core.rmem_max
     rmem_max = int(Path('/proc/sys/net/core/rmem_max').read_text())
     assert ports[user] >= 2 * min(RECORDER_RECEIVE_BUFFER, rmem_max), ports[user]
+
+
+def test_recording_readers_allocate_their_live_depth_and_others_stay_small(tmp_path):
+    from swg_actuator.bag.qos import MAX_QUEUE, RECORD_DEPTH
+    from swg_actuator.nodes.fastdds import SMALL_POOL, SMALL_POOL_READERS
+    setup = configure_fastdds({'XDG_CACHE_HOME': str(tmp_path)}, reader_queues=True)
+    readers = {r.get('profile_name'): r for r in ET.parse(setup.path).getroot().iter(
+        f'{NS}data_reader')}
+
+    def limits(r):
+        q = r.find(f'{NS}topic/{NS}resourceLimitsQos')
+        return {t: int(q.find(f'{NS}{t}').text) for t in (
+            'max_samples', 'max_samples_per_instance', 'allocated_samples')}
+
+    default = [r for r in readers.values() if r.get('is_default_profile') == 'true']
+    assert len(default) == 1
+    assert limits(default[0]) == {'max_samples': MAX_QUEUE, 'max_samples_per_instance': MAX_QUEUE,
+                                  'allocated_samples': RECORD_DEPTH}
+    assert set(readers) - {default[0].get('profile_name')} == set(SMALL_POOL_READERS)
+    for name in SMALL_POOL_READERS:
+        assert limits(readers[name])['allocated_samples'] == SMALL_POOL, name
+        assert limits(readers[name])['max_samples'] == MAX_QUEUE, name      # still deep
+    # the nodes that record nothing get no reader profile at all
+    plain = configure_fastdds({'XDG_CACHE_HOME': str(tmp_path)})
+    assert ET.parse(plain.path).getroot().find(f'{NS}data_reader') is None
+
+
+# A reader set up as the recorder's (argv[1] 'control': its pool at allocated_samples
+# 100, as Fast DDS grows one by default), left unspun while a backlog queues up:
+# malloc's bytes in use (glibc mallinfo2) before rclpy, after the node, after the
+# subscription and with the backlog queued.
+_BACKLOG = r'''
+import json, sys
+from swg_actuator.nodes import fastdds
+from swg_actuator.nodes.heap import heap_bytes
+if sys.argv[1] == 'control':
+    fastdds.RECORDER_POOL = 100
+fastdds.configure_fastdds(reader_queues=True)
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+use = lambda: heap_bytes()['in_use']
+out = {'before': use()}
+rclpy.init()
+node = rclpy.create_node('backlog_reader')
+out['node'] = use()
+got = [0]
+node.create_subscription(JointState, '/backlog', lambda m: got.__setitem__(0, got[0] + 1),
+                         QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+out['subscribed'] = use()
+print(json.dumps(out), flush=True)
+sys.stdin.readline()            # the writer has all its samples acknowledged: queued here
+out['full'] = use()
+while got[0] < int(sys.argv[2]):
+    rclpy.spin_once(node, timeout_sec=1.0)
+out['taken'] = got[0]
+print(json.dumps(out), flush=True)
+'''
+
+
+def _backlog_heap(tmp_path, mode, n):
+    """Run :data:`_BACKLOG` against *n* queued JointStates; its heap figures (MiB)."""
+    import json
+    import time
+    from rclpy.duration import Duration
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    env = dict(child_env(), XDG_CACHE_HOME=str(tmp_path / mode), PYTHONPATH=str(ROOT))
+    env.pop(PROFILE_ENV, None)
+    reader = subprocess.Popen([sys.executable, '-c', _BACKLOG, mode, str(n)], env=env,
+                              text=True, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    probe = Probe(f'backlog_writer_{mode}')
+    try:
+        json.loads(reader.stdout.readline())
+        pub = probe.node.create_publisher(
+            JointState, '/backlog', QoSProfile(depth=n, reliability=ReliabilityPolicy.RELIABLE))
+        probe.spin_until(lambda: pub.get_subscription_count() > 0, 60.0, 'the reader')
+        msg = JointState(name=[f'joint_{k}' for k in range(6)], position=[0.1] * 6,
+                         velocity=[0.2] * 6, effort=[0.3] * 6)
+        for k in range(n):
+            msg.header.stamp.nanosec = k
+            pub.publish(msg)
+            if k % 50 == 49:
+                # paced: a burst overflows the reader's socket, and a lost sample is
+                # repaired only at the writer's next heartbeat
+                time.sleep(0.002)
+        assert pub.wait_for_all_acked(Duration(seconds=60.0)), 'the reader acknowledged'
+        reader.stdin.write('take\n')
+        reader.stdin.flush()
+        out = json.loads(reader.stdout.readline())
+    finally:
+        probe.close()
+        reader.kill()
+        reader.wait()
+    assert out['taken'] == n, out
+    return {'node': (out['node'] - out['before']) / 2**20,
+            'pool': (out['subscribed'] - out['node']) / 2**20,
+            'backlog': (out['full'] - out['subscribed']) / 2**20}
+
+
+def test_a_recording_readers_backlog_takes_a_third_of_the_new_memory(tmp_path):
+    """The pool's samples are there from the start; a backlog adds only payload bytes.
+
+    Control: the same reader with ``allocated_samples`` 100, whose pool grows with each
+    new deepest backlog and is never given back (Fast DDS ``PREALLOCATED_WITH_REALLOC``,
+    what rmw gives every reader).  What a preallocated slot still takes when first used
+    is its payload's bytes beyond the type's initial size (about 220 B for these
+    JointStates).  Measured on 2026-12-22 on a 2-core machine (rmw_fastrtps_cpp 8.4.3),
+    a 5000-sample backlog, three runs: +1.07 to +1.09 MiB against +3.07 MiB, the pool
+    4.8 MiB at creation; a node's creation 6.3 MiB of heap with rmw's service readers
+    kept small, 39.6 MiB with them at the recorder's pool (2026-12-21).
+    """
+    from swg_actuator.bag.qos import RECORD_DEPTH
+    n = RECORD_DEPTH // 2
+    mine, control = (_backlog_heap(tmp_path, mode, n) for mode in ('recorder', 'control'))
+    assert mine['pool'] > RECORD_DEPTH * 300 / 2**20, mine        # allocated at the start
+    assert control['pool'] < 0.25 * mine['pool'], control
+    assert control['backlog'] > n * 300 / 2**20, control          # the control grew
+    assert mine['backlog'] < 0.5 * control['backlog'], (mine, control)
+    # a node's 7 service readers and its graph reader at the recorder's pool would
+    # take 8 x 4.3 MiB more
+    assert mine['node'] < 15.0, mine
