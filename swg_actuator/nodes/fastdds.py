@@ -27,8 +27,9 @@ in a private per-user directory:
   backlog the reader has seen and never shrinks, so a recorder's memory rose in steps,
   one with each new deepest backlog, for as long as it ran.  Each recording reader's
   pool now holds :data:`~swg_actuator.bag.qos.RECORD_DEPTH` samples from the start
-  (``allocated_samples``; about 0.45 KiB per JointState sample, 4.3 MiB per topic):
-  a backlog up to the queue's live depth takes no new memory.  Readers that never
+  (``allocated_samples``; about 0.48 KiB per sample, 4.8 MiB per topic): a backlog up
+  to the queue's live depth then adds only the payload bytes of slots used for the
+  first time (a third of what it took before).  Readers that never
   queue much keep small pools (:data:`SMALL_POOL_READERS`: rmw's service and client
   readers and its graph topic, which look up these profile names first, and the
   recorder's event topics).

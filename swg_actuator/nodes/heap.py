@@ -12,7 +12,8 @@ What they showed, measured on 2026-12-15 on a 2-core machine:
   MiB at the end of every minute from 22 to 49 but one (46.5), and rose to 49.7 MiB in
   the one 16-s span in which the recorder fell up to 5.4 s behind, where it stayed.
   The recorder's readers now hold ``RECORD_DEPTH`` samples from their creation
-  (``swg_actuator/nodes/fastdds.py``), so a backlog up to that depth adds nothing.
+  (``swg_actuator/nodes/fastdds.py``), so a backlog up to that depth adds only the
+  payload bytes of slots used for the first time.
 * Its live heap does not grow with the peers that die: heaptrack showed 0.56 MiB
   more in use after 60 restarts of a peer than after 15.
 * glibc's own remedies were tried and are not used: two arenas
