@@ -91,6 +91,13 @@ ATOL = 1e-13
 #: event roots.  Inside one regime the problem is not stiff at the presets'
 #: rates, and DOP853 is several times faster than Radau at these tolerances.
 METHOD = 'DOP853'
+#: Longest solver step of the loss model's integration (s).  solve_ivp sees an event
+#: only as a sign change between the ends of a step; while a shaft sticks the field is
+#: slow and DOP853's steps grow past a surface crossed and crossed back within one step
+#: (seen: a switch at 0.36 s of a reversing drive missed, 1.9e-4 rad off the kernel, on
+#: one CPU and not another; a 1e-13 rad/s change of the state made or unmade the miss).
+#: With 1 ms steps the result no longer depends on it.
+MAX_STEP_LOSSY = 1e-3
 
 # Contact modes (same meaning as in the kernel; numbered independently here).
 FREE, DAMPED, LIMITED, SEPARATING = 'free', 'damped', 'limited', 'separating'
@@ -786,6 +793,7 @@ def integrate_held_lossy(x0, p, t_in, t_load, duration, method=METHOD, rtol=RTOL
             g.direction = d
             return g
         sol = solve_ivp(_stick_rhs, (t, duration), x, method=method, rtol=rtol, atol=atol,
+                        max_step=MAX_STEP_LOSSY,
                         events=[make(j, d) for j, d in enumerate(dirs)],
                         args=(p, q, reg, fr, t_in, t_load))
         if not sol.success:
