@@ -125,7 +125,12 @@ def test_live_loop_recorded_without_loss(tmp_path):
     # (the tail acknowledged before sim_node exits); what came before is discovery:
     # bounded, and reported when the test fails.
     owed = (last_ns - st[0]) // period_ns + 1
-    if count != owed or st[-1] != last_ns or st[0] - first_ns > 10 * 10**9:
+    # sim_node gives its stamps as one grid ending at its last (first_ns is derived from
+    # its count): after a slip it re-anchored, and a bag holding every state it
+    # published (no duplicates, checked below) owes nothing however its stamps run.
+    everything = count == published
+    if (count != owed and not everything) or st[-1] != last_ns \
+            or st[0] - first_ns > 10 * 10**9:
         gaps = [(int(a), int(b - a)) for a, b in zip(st, st[1:]) if b - a > 1_500_000]
         pytest.fail(f'bag {count} states, owed {owed} (published {published}, stamps '
                     f'{first_ns}..{last_ns}); bag stamps {st[0]}..{st[-1]}, first '

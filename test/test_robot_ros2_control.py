@@ -166,9 +166,16 @@ _MAX_DELAY = 3
 
 
 def _realtime_run(probe, tmp_path):
-    return unless_frozen(lambda run_dir: _run(probe, run_dir, [], threshold=None,
-                                              use_sim_time=False, settle_ns=500_000_000),
-                         tmp_path)
+    def run(run_dir):
+        out = _run(probe, run_dir, [], threshold=None, use_sim_time=False,
+                   settle_ns=500_000_000)
+        # A slip of sim_node (re-anchored stamps) shows as a stamp off the grid; checked
+        # here, so that a slip in a run the whole machine froze in runs it again.
+        stamps = np.array([s[0] for s in out[1]], dtype=np.int64)
+        assert not np.any((stamps - stamps[0]) % H_NS), \
+            'sim_node re-anchored its stamps (a slip) during the run'
+        return out
+    return unless_frozen(run, tmp_path)
 
 
 def test_realtime_trajectory_with_default_threshold(probe, tmp_path):
