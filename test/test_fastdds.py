@@ -337,7 +337,7 @@ def _backlog_heap(tmp_path, mode, n):
             'backlog': (out['full'] - out['subscribed']) / 2**20}
 
 
-def test_a_recording_readers_backlog_takes_a_third_of_the_new_memory(tmp_path):
+def test_a_recording_readers_backlog_takes_under_half_the_new_memory(tmp_path):
     """The pool's samples are there from the start; a backlog adds only payload bytes.
 
     Control: the same reader with ``allocated_samples`` 100, whose pool grows with each
@@ -356,6 +356,6 @@ def test_a_recording_readers_backlog_takes_a_third_of_the_new_memory(tmp_path):
     assert control['pool'] < 0.25 * mine['pool'], control
     assert control['backlog'] > n * 300 / 2**20, control          # the control grew
     assert mine['backlog'] < 0.5 * control['backlog'], (mine, control)
-    # a node's 7 service readers and its graph reader at the recorder's pool would
-    # take 8 x 4.3 MiB more
+    # with rmw's service and graph readers at the recorder's pool a node's creation
+    # took 39.6 MiB (2026-12-21)
     assert mine['node'] < 15.0, mine

@@ -187,10 +187,8 @@ def test_realtime_trajectory_with_default_threshold(probe, tmp_path):
     # States by step index from their stamps: the probe shares the test process (and
     # its interpreter lock) with the 1 kHz loop and may lose a state from the
     # 10-deep volatile queue now and then; a missing state is skipped in the
-    # comparison, not a misaligned one.  A slip of sim_node (re-anchored stamps)
-    # would show as a stamp off the grid.
-    steps, rem = np.divmod(stamps - stamps[0], H_NS)
-    assert not np.any(rem), 'sim_node re-anchored its stamps (a slip) during the run'
+    # comparison, not a misaligned one (no slip: _realtime_run checked the grid).
+    steps = (stamps - stamps[0]) // H_NS
     n = int(steps[-1])
     grid = stamps[0] + H_NS * np.arange(n + 1)
     # Replays with every command applied d periods after the earliest step its stamp

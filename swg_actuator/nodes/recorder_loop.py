@@ -14,7 +14,7 @@ evicts the oldest unread one without a word.  Fast DDS limits a reader to 5000 s
 (its default ``max_samples``) whatever the depth asked for;
 :func:`swg_actuator.nodes.fastdds.configure_fastdds` lifts that limit for the
 recorder's process before rclpy starts, and gives each of its readers a sample pool
-of ``RECORD_DEPTH`` from the start, so that a backlog does not raise its memory.
+of ``RECORD_DEPTH`` from the start, so that a backlog adds only payload bytes.
 """
 
 from contextlib import ExitStack
