@@ -73,6 +73,7 @@ from swg_actuator.bag.recover import main as recover  # noqa: E402
 from swg_actuator.nodes.fastdds import configure_fastdds  # noqa: E402
 from swg_actuator.loop.witness import MachineWitness  # noqa: E402
 from swg_actuator.nodes.recorder_loop import RecorderLoop  # noqa: E402
+from swg_actuator.nodes.node_parameters import SIM_NODE_SCHEMA  # noqa: E402
 
 __all__ = ['main', 'run', 'stall_figures', 'silent_topics', 'LOOP_TOPICS']
 
@@ -735,21 +736,23 @@ def main(argv=None):
                     help='memory slopes are fitted from this time on (s)')
     ap.add_argument('--window', type=float, default=1.0,
                     help='stall window after each kill (s)')
+    rate = SIM_NODE_SCHEMA['rate']
     ap.add_argument('--rate', type=float, default=1000.0,
-                    help="sim_node's and setpoint_node's rate (Hz; 100-5000, as sim_node "
-                         'allows); a machine whose two cores the 1 kHz soak saturates '
-                         'measures the memory at a lower rate')
+                    help=f"sim_node's and setpoint_node's rate (Hz; {rate.minimum:g}-"
+                         f'{rate.maximum:g}, as sim_node allows); a machine whose two cores '
+                         'the 1 kHz soak saturates measures the memory at a lower rate')
     ap.add_argument('--out', default=None, help='directory for the bags')
     ap.add_argument('--json', default=None, help='write the figures here')
     args = ap.parse_args(argv)
     if not (args.duration > 0 and args.kill_every > args.restart_delay >= 0
             and args.split_duration > 0 and 0 < args.window < args.kill_every / 2
-            and 100.0 <= args.rate <= 5000.0):
+            and rate.minimum <= args.rate <= rate.maximum):
         print(f'bench_soak: --duration {args.duration} / --kill-every {args.kill_every} / '
               f'--restart-delay {args.restart_delay} / --split-duration '
               f'{args.split_duration} / --window {args.window} / --rate {args.rate} '
               'refused: need duration > 0, kill-every > restart-delay >= 0, '
-              'split-duration > 0, 0 < window < kill-every / 2, 100 <= rate <= 5000',
+              'split-duration > 0, 0 < window < kill-every / 2, '
+              f'{rate.minimum:g} <= rate <= {rate.maximum:g}',
               file=sys.stderr)
         return 2
     res = run(args.duration, args.kill_every, args.out, args.split_duration,
