@@ -93,8 +93,8 @@ class NodeProcess:
         self.name = name or module
         self.log_path = os.path.join(str(log_dir), f'{self.name}-{time.monotonic_ns()}.log')
         self._log = open(self.log_path, 'w')
-        cmd = [sys.executable, '-m', f'swg_actuator.nodes.{module}', '--ros-args',
-               '--log-level', 'warn', *ros_args]
+        # At the nodes' default log level, as users run them: an info line is code too.
+        cmd = [sys.executable, '-m', f'swg_actuator.nodes.{module}', '--ros-args', *ros_args]
         self.proc = subprocess.Popen(cmd, env=child_env(), stdout=self._log,
                                      stderr=subprocess.STDOUT)
 

@@ -16,6 +16,7 @@ import pytest
 from ros_harness import level_of, NodeProcess, Probe, stamp_ns, unless_frozen
 from sensor_msgs.msg import JointState
 
+from swg_actuator.model.parameters import GEAR_SCHEMA
 from swg_actuator.scenario import Scenario, simulate
 
 #: Lockstep agreement with the batch run (rad); the two execute the same compiled
@@ -155,6 +156,10 @@ def _diag_levels(diags, name):
             if st.name == name]
 
 
+#: The gear's total backlash after the change (rad; the default is 8 arcmin, 0.0023).
+NEW_GAP = 0.02
+
+
 def test_backlash_change_and_controller_loss(probe, tmp_path):
     states = probe.collect(JointState, '/joint_states', _state)
     defl = probe.collect(Vector3Stamped, '/gear_deflection',
@@ -172,25 +177,33 @@ def test_backlash_change_and_controller_loss(probe, tmp_path):
         probe.spin_until(lambda: len(defl) > n + 500, 10.0, '0.5 s of deflection')
         before = np.ptp([d[1] for d in defl[n:]])
         client = probe.params('sim_node')
-        (res,) = probe.set_params(client, gear__backlash=0.02)
+        (res,) = probe.set_params(client, gear__backlash=NEW_GAP)
         assert res.successful, res.reason
         # Selected by stamp, not by arrival: the probe may be a second behind the
         # stream on a loaded machine, so what arrives next can predate the change.
         set_ns = time.time_ns()
-        # 1.3 s of the 2 Hz sine after the change hold five reversals, each of which
-        # carries the input across the whole new gap.
-        probe.spin_until(lambda: defl[-1][0] > set_ns + 1_400_000_000, 15.0,
-                         '1.4 s of deflection after the change')
-        after = np.ptp([d[1] for d in defl if d[0] > set_ns + 100_000_000])
-        assert after > 0.015 and after > 3 * before, (before, after)
+        # Every reversal of the 2 Hz sine carries the input across the whole new gap, so
+        # the deflection's range grows by the gap's growth (0.0177 rad): by 0.0210 rad
+        # unloaded, 0.0169 with two busy processes beside the loop (whose late commands
+        # also widen the range before the change, 0.0057 -> 0.0099 rad), measured on
+        # 2026-12-22.  Waited for, as an event: a reversal the loaded machine delays
+        # only comes later.  Unapplied, the range would stay near ``before``.
+        grown = 0.5 * (NEW_GAP - GEAR_SCHEMA['gear.backlash'].default)
+
+        def after():
+            return np.ptp([d[1] for d in defl if d[0] > set_ns + 100_000_000] or [0.0])
+        probe.spin_until(lambda: after() > before + grown, 15.0,
+                         f'the deflection range to grow by {grown:.4f} rad from {before:.4f}')
 
         kill_ns = time.time_ns()
         ctrl.stop(sig=9)
-        probe.spin_until(lambda: any(s[0] > kill_ns and s[5] == 0.0 for s in states), 5.0,
+        # Generous waits: the probe may run seconds behind a loaded machine's stream; the
+        # bounds are on the stamps (below), not on when the probe hears of them.
+        probe.spin_until(lambda: any(s[0] > kill_ns and s[5] == 0.0 for s in states), 30.0,
                          'zero motor torque after the controller died')
         zero_ns = next(s[0] for s in states if s[0] > kill_ns and s[5] == 0.0)
         probe.spin_until(lambda: any(t > kill_ns and lv == 1 for t, lv in
-                                     _diag_levels(diags, 'sim_node: command')), 5.0, 'WARN')
+                                     _diag_levels(diags, 'sim_node: command')), 30.0, 'WARN')
         warn_ns = next(t for t, lv in _diag_levels(diags, 'sim_node: command')
                        if t > kill_ns and lv == 1)
         assert (zero_ns - kill_ns) * 1e-9 <= 2 * timeout

@@ -163,7 +163,13 @@ class SimNode(Node):
               flush=True)
 
     def _log(self, level, text):
-        getattr(self.get_logger(), level)(text)
+        # One call line per severity: rclpy keys a log call's context on its caller's
+        # line and raises ValueError when one line logs at two severities (a loop-killing
+        # 'info' after a 'warn' here, once commands came back after a timeout).
+        if level == 'warn':
+            self.get_logger().warning(text)
+        else:
+            self.get_logger().info(text)
 
     # -- parameters ---------------------------------------------------------------------
     def _check(self, changes, values):
