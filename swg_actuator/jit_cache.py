@@ -5,7 +5,7 @@ compiles, not the files of the njit functions it inlined; after an edit to
 ``model/dynamics.py`` the cached ``scenario._run`` would go on running the old
 kernel.  Keying the cache directory on a digest of every module that holds
 njit code (plus the numba and Python versions) makes a stale kernel
-impossible while a warm start stays fast (~1 s instead of ~7 s of compiling).
+impossible while a warm start stays fast (~1 s instead of ~30 s of compiling).
 
 numba unpickles the index files it finds in the cache directory, so the
 directory must be the user's own: ``~/.cache/swg_actuator/numba`` (or under
@@ -14,7 +14,15 @@ temporary directory that is checked to be owned by the user, not a symlink,
 and closed to everyone else (mode 0700); a name already taken by someone else
 or open to others is never used, a fresh private directory is made instead.
 
-A user's own ``NUMBA_CACHE_DIR`` always wins.
+Inside that directory a module's kernels live under the module's path in the
+package (``model/``, ``control/``, ``.``), not under a hash of its absolute path
+as numba's own locator files them: every checkout and every install of one
+kernel version (a clone, ``colcon build``'s copy, the source tree) then loads the
+same compiled kernels instead of compiling them again for ~30 s at a node's
+start.  numba still checks each index against a hash of the source file's
+contents.
+
+A user's own ``NUMBA_CACHE_DIR`` always wins (with numba's own locator).
 """
 
 import hashlib
@@ -87,11 +95,34 @@ def cache_dir() -> Path:
     return path
 
 
+def _package_locator():
+    """Return numba's user-directory locator, filing our modules by package path."""
+    from numba.core import caching, config
+
+    class PackageCacheLocator(caching.UserProvidedCacheLocator):
+        """``<cache_dir()>/<the module's directory in the package>`` for our kernels."""
+
+        def __init__(self, py_func, py_file):
+            super().__init__(py_func, py_file)
+            rel = Path(py_file).resolve().parent.relative_to(_PACKAGE)
+            self._cache_path = os.path.join(config.CACHE_DIR, str(rel))
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if _PACKAGE not in Path(py_file).resolve().parents:
+                return None                   # not ours: numba's locators decide
+            return super().from_function(py_func, py_file)
+    return PackageCacheLocator
+
+
 def configure() -> None:
     """Point numba's cache at a directory named for the current kernel source (idempotent)."""
     global _configured
     if _configured or os.environ.get('NUMBA_CACHE_DIR'):
         return
-    from numba.core import config
+    from numba.core import caching, config
     config.CACHE_DIR = str(cache_dir())
+    # First in the list numba asks (CacheImpl._locator_classes, numba's own
+    # extension point; requirements.txt pins numba).
+    caching.CacheImpl._locator_classes.insert(0, _package_locator())
     _configured = True

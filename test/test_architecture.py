@@ -13,7 +13,8 @@ Layers, lowest first (docs/architecture.md explains each)::
     2 model       model/        gear physics, kernels, simulators
     3 robot       robot/        joints of a robot, URDF in, batch runs
     4 loop        loop/         real-time loop logic (pacing, supervision)
-    5 scenario    scenario.py   batch closed/open-loop runs
+    5 scenario    scenario.py   batch closed/open-loop runs (also reference.py, and
+                  jit_warm.py, which calls the kernels of layers 1-3 as the nodes do)
     6 analysis    analysis/     figures from records (phase lag, steps, ...)
     7 bag         bag/          rosbag2-layout MCAP write/read, loop records
     8 study       study/        the article's study, sweeps, plots
@@ -37,7 +38,7 @@ LAYERS = {
     'model': 2,
     'robot': 3,
     'loop': 4,
-    'scenario': 5, 'reference': 5,
+    'scenario': 5, 'reference': 5, 'jit_warm': 5,
     'analysis': 6,
     'bag': 7,
     'study': 8,

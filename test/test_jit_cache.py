@@ -8,10 +8,14 @@ is used instead.  Every module of the package that defines njit functions is
 in ``KERNEL_MODULES`` (else an edit to it could leave a stale cached kernel).
 """
 
+import json
 import os
 from pathlib import Path
 import re
+import shutil
 import stat
+import subprocess
+import sys
 import tempfile
 
 import pytest
@@ -88,3 +92,48 @@ def test_read_only_home_falls_back_to_a_private_temporary_directory(tmp_path, mo
     # With the name free, the predictable per-user directory is made private and used.
     os.chmod(squatted, 0o700)
     assert jit_cache.cache_dir().parent == squatted
+
+
+COPY_SCRIPT = r'''
+import json, swg_actuator
+from swg_actuator import jit_warm
+from swg_actuator.model import dynamics
+jit_warm.warm(only=('gear',))
+st = dynamics.advance.stats
+print(json.dumps({'file': swg_actuator.__file__, 'hits': sum(st.cache_hits.values()),
+                  'misses': sum(st.cache_misses.values())}))
+'''
+
+
+def _gear_kernel_stats(pythonpath, cwd):
+    env = {k: v for k, v in os.environ.items() if k != 'NUMBA_CACHE_DIR'}
+    env['PYTHONPATH'] = str(pythonpath)
+    proc = subprocess.run([sys.executable, '-c', COPY_SCRIPT], env=env, cwd=cwd,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_another_copy_of_the_same_kernels_loads_them_from_the_cache(tmp_path):
+    # A copy elsewhere (as a clone or colcon's install is): same kernel version,
+    # another absolute path; numba's own locator would file it apart and compile.
+    here = _gear_kernel_stats(PACKAGE.parent, tmp_path)     # compiles once if need be
+    copy = tmp_path / 'elsewhere'
+    shutil.copytree(PACKAGE, copy / 'swg_actuator',
+                    ignore=shutil.ignore_patterns('__pycache__'))
+    there = _gear_kernel_stats(copy, tmp_path)
+    assert Path(there['file']).parent == copy / 'swg_actuator', there
+    assert there['hits'] >= 1 and there['misses'] == 0, (here, there)
+
+
+def test_kernels_are_filed_by_their_path_in_the_package():
+    from numba.core import caching
+    from swg_actuator.model import dynamics
+    jit_cache.configure()
+    ours = caching.CacheImpl._locator_classes[0]
+    loc = ours.from_function(dynamics.advance.py_func, dynamics.__file__)
+    assert Path(loc.get_cache_path()) == jit_cache.cache_dir() / 'model'
+
+    def not_ours():
+        pass
+    assert ours.from_function(not_ours, __file__) is None      # numba's locators decide

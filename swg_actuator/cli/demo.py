@@ -1,11 +1,13 @@
 """Demo: the whole servo loop as real ROS 2 processes for ~10 s, then a summary.
 
-Starts sim_node (the article's nominal gear), controller_node, setpoint_node (a
-sine) and, when it is installed, analyzer_node (which records an MCAP bag and
-publishes ``analysis/phase_lag``) in the user's ``ROS_DOMAIN_ID`` (else an isolated
-domain, 1..100 from the pid), watches the loop with a probe node, stops everything
-with SIGINT and prints tracking error, phase lag, real-time factor and the bag path.
-Exits non-zero with a message if the loop did not come up or a node died.
+First compiles (a first run, ~30 s) or loads the nodes' numba kernels
+(:mod:`swg_actuator.jit_warm`), then starts sim_node (the article's nominal gear),
+controller_node, setpoint_node (a sine) and, when it is installed, analyzer_node
+(which records an MCAP bag and publishes ``analysis/phase_lag``) in the user's
+``ROS_DOMAIN_ID`` (else an isolated domain, 1..100 from the pid), watches the loop
+with a probe node, stops everything with SIGINT and prints tracking error, phase
+lag, real-time factor and the bag path.  Exits non-zero with a message if the nodes
+did not come up, the loop did not close or a node died.
 
 Run: ``make demo`` or ``python -m swg_actuator.cli.demo [--duration 10]``.
 """
@@ -50,10 +52,27 @@ def _preset_file(name):
         return None
 
 
+def _say_kernel(what, seconds):
+    if seconds is None:
+        print(f'demo: kernels of the {what} ...', end='', flush=True)
+    else:
+        print(f' {seconds:.1f} s', flush=True)
+
+
 def _fail(message):
     print(f'demo: FAILED: {message}', file=sys.stderr, flush=True)
     return 1
 
+
+#: Seconds for the nodes to come up (their first joint_states and setpoint), waited for
+#: as an event.  With the kernels warm (main() warms them first) the loop closed 5.2 s
+#: after the start, 8.1 s with two busy processes beside it (measured on 2026-12-22 on
+#: a 2-core machine); a cold cache had the nodes compile for ~30 s each, side by side.
+STARTUP_TIMEOUT_S = 120.0
+#: Seconds from the nodes being up to the first motor torque (the controller's answer).
+LOOP_TIMEOUT_S = 30.0
+#: Seconds between the lines saying what the demo still waits for.
+STARTUP_REPORT_S = 10.0
 
 #: Largest ROS_DOMAIN_ID Fast DDS can map to UDP ports (the ROS 2 documentation's limit).
 MAX_DOMAIN_ID = 232
@@ -126,6 +145,13 @@ def main(argv=None):
         'setpoint_node': ['-p', 'waveform:=sine', '-p', f'amplitude:={args.amplitude}',
                           '-p', f'frequency:={args.frequency}', '-p', 'start_delay:=0.5'],
     }
+    # The nodes' kernels first, here: from a cold cache (a first run) they compile for
+    # ~30 s of one core, which the nodes would otherwise pay side by side, silently.
+    from swg_actuator.jit_warm import warm
+    taken = warm(_say_kernel, only=('gear', 'controller'))
+    if sum(s for _, s in taken) > 5.0:
+        print('demo: kernels compiled and cached; later runs load them in about a second',
+              flush=True)
     names = list(NODES)
     if not args.no_analyzer and _analyzer_available():
         names.append('analyzer_node')
@@ -163,23 +189,40 @@ def main(argv=None):
         [sys.executable, '-m', f'swg_actuator.nodes.{n}', '--ros-args', *node_args[n]],
         env=env, stdout=logs[n], stderr=subprocess.STDOUT) for n in names}
 
+    started = time.monotonic()
+
     def dead():
         return [n for n, p in procs.items() if p.poll() is not None]
 
-    def spin_until(pred, timeout):
-        end = time.monotonic() + timeout
+    def spin_until(pred, timeout, waiting=None):
+        start = time.monotonic()
+        said = start
         while not pred():
-            if time.monotonic() > end or dead():
+            now = time.monotonic()
+            if now > start + timeout or dead():
                 return False
+            if waiting is not None and now - said > STARTUP_REPORT_S:
+                said = now
+                print(f'demo: {now - start:.0f} s, still waiting for {waiting()}', flush=True)
             ex.spin_once(timeout_sec=0.02)
         return True
+
+    def missing():
+        return (' and '.join(what for what, got in (('joint_states (sim_node)', states),
+                                                    ('setpoint (setpoint_node)', setpoints))
+                             if not got) or 'motor torque (controller_node)')
     code = 0
     try:
-        if not spin_until(lambda: any(s[3] != 0.0 for s in states) and setpoints, 60.0):
-            code = _fail('the loop did not close within 60 s (no motor torque or setpoint); '
+        if not spin_until(lambda: states and setpoints, STARTUP_TIMEOUT_S, missing):
+            code = _fail(f'the nodes did not start within {STARTUP_TIMEOUT_S:g} s (no '
+                         f'{missing()}); dead nodes: {dead() or "none"}; logs in {log_dir}/')
+        elif not spin_until(lambda: any(s[3] != 0.0 for s in states), LOOP_TIMEOUT_S, missing):
+            code = _fail(f'the loop did not close within {LOOP_TIMEOUT_S:g} s of the nodes '
+                         'starting (no motor torque); '
                          f'dead nodes: {dead() or "none"}; logs in {log_dir}/')
         else:
-            print(f'demo: loop closed, running {args.duration:g} s ...', flush=True)
+            print(f'demo: loop closed {time.monotonic() - started:.1f} s after the start, '
+                  f'running {args.duration:g} s ...', flush=True)
             if 'analyzer_node' in procs:
                 # The recorder has it all; on 2 cores a fifth process taking every
                 # 1 kHz message costs the loop its margin (overruns, command stalls).

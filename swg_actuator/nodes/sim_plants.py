@@ -32,6 +32,7 @@ recorder that stalls for a moment loses nothing (:data:`STATE_QOS`).
 """
 
 import math
+import time
 
 import numpy as np
 
@@ -61,6 +62,22 @@ COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: Not transient-local: with 5 s of history on four topics every recorder that joined
 #: got a 20 000-message burst, and fell seconds behind replaying it.
 STATE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+
+
+#: A kernel load slower than this (s) was a compile: said in the log, so that a first
+#: start's ~30 s of silence has a reason.
+COMPILE_NOTICE_S = 3.0
+
+
+def load_kernels(node, call) -> None:
+    """Make a plant's first kernel calls, ``call()``; log it if that was a compile."""
+    t0 = time.perf_counter()
+    call()
+    took = time.perf_counter() - t0
+    if took > COMPILE_NOTICE_S:
+        node.get_logger().info(
+            f'compiled the kernels in {took:.1f} s (a first start of this kernel version; '
+            'cached for the next; python -m swg_actuator.jit_warm compiles them ahead)')
 
 
 class GearPlant:
@@ -101,8 +118,9 @@ class GearPlant:
                                 *(lambda m, v, a=a: setattr(m.vector, a, v) for a in 'xyz'))
         # Load the compiled kernels now (first calls take ~0.1–1 s), not in the first
         # periods, which would otherwise all be overruns.
-        GearSimulator(self.sim.values, dt=self.sim.dt).step(0.0, 0.0, self.sim.dt)
-        self.sim.deflection()
+        load_kernels(node, lambda: (
+            GearSimulator(self.sim.values, dt=self.sim.dt).step(0.0, 0.0, self.sim.dt),
+            self.sim.deflection()))
 
     def configure(self, runtime) -> None:
         """Take the live runtime values (command bound) and the gear's current ratings."""
@@ -249,8 +267,8 @@ class RobotPlant:
             _column_block(out, O_MOTOR_POSITION, O_MOTOR_TORQUE))
         # Compile/load the kernels before the loop starts (see GearPlant).
         warm = RobotSimulator(spec)
-        warm.step(1e-3, RatingBank.for_values(warm.values))
-        warm.step(1e-3)
+        load_kernels(node, lambda: (warm.step(1e-3, RatingBank.for_values(warm.values)),
+                                    warm.step(1e-3)))
 
     def configure(self, runtime) -> None:
         """Take the live runtime values (command bounds)."""
