@@ -26,7 +26,7 @@ a later run loads everything from the cache in about a second.
 import sys
 import time
 
-__all__ = ['warm', 'main']
+__all__ = ['warm', 'progress_printer', 'main']
 
 
 def _gear():
@@ -90,11 +90,14 @@ def warm(progress=None, only=tuple(KERNELS)):
     return taken
 
 
-def _print_progress(what, seconds):
-    if seconds is None:
-        print(f'jit_warm: {what} ...', end='', flush=True)
-    else:
-        print(f' {seconds:.1f} s', flush=True)
+def progress_printer(prefix: str):
+    """Return a ``progress`` for :func:`warm` printing ``<prefix> <what> ... 1.2 s`` lines."""
+    def say(what, seconds):
+        if seconds is None:
+            print(f'{prefix} {what} ...', end='', flush=True)
+        else:
+            print(f' {seconds:.1f} s', flush=True)
+    return say
 
 
 def main(argv=None) -> int:
@@ -105,7 +108,7 @@ def main(argv=None) -> int:
     print(f'jit_warm: numba kernels in {config.CACHE_DIR} '
           '(compiled once per kernel version, loaded afterwards)', flush=True)
     t0 = time.perf_counter()
-    warm(_print_progress)
+    warm(progress_printer('jit_warm:'))
     print(f'jit_warm: done in {time.perf_counter() - t0:.1f} s', flush=True)
     return 0
 

@@ -52,13 +52,6 @@ def _preset_file(name):
         return None
 
 
-def _say_kernel(what, seconds):
-    if seconds is None:
-        print(f'demo: kernels of the {what} ...', end='', flush=True)
-    else:
-        print(f' {seconds:.1f} s', flush=True)
-
-
 def _fail(message):
     print(f'demo: FAILED: {message}', file=sys.stderr, flush=True)
     return 1
@@ -147,8 +140,8 @@ def main(argv=None):
     }
     # The nodes' kernels first, here: from a cold cache (a first run) they compile for
     # ~30 s of one core, which the nodes would otherwise pay side by side, silently.
-    from swg_actuator.jit_warm import warm
-    taken = warm(_say_kernel, only=('gear', 'controller'))
+    from swg_actuator.jit_warm import progress_printer, warm
+    taken = warm(progress_printer('demo: kernels of the'), only=('gear', 'controller'))
     if sum(s for _, s in taken) > 5.0:
         print('demo: kernels compiled and cached; later runs load them in about a second',
               flush=True)
