@@ -296,3 +296,39 @@ def test_the_recorders_middleware_events_are_delivered():
         loop.stop()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_stop_takes_every_queued_message_not_one_batch(tmp_path):
+    # A recorder seconds behind at SIGINT: its readers hold thousands of acknowledged
+    # messages, which must all reach the bag (one batch of 500 per topic did).
+    import time
+
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Header
+
+    from swg_actuator.nodes import recorder_loop
+    from swg_actuator.nodes.recorder_loop import RecorderLoop
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('stop_check', context=ctx)
+    got = []
+    n = 6 * recorder_loop._BATCH + 7
+    loop = RecorderLoop(node, lambda name, data, info: got.append(name),
+                        lambda *a: None, lambda *a: None)
+    pub = node.create_publisher(Header, '/stop_check', QoSProfile(
+        depth=5000, reliability=ReliabilityPolicy.RELIABLE))
+    try:
+        loop.adapt('/stop_check', 'std_msgs/msg/Header')
+        end = time.monotonic() + 30
+        while pub.get_subscription_count() < 1 and time.monotonic() < end:
+            time.sleep(0.01)
+        for _ in range(n):
+            pub.publish(Header())
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=30))
+        loop.stop()            # never started: everything is still in the reader's queue
+        assert len(got) == n, f'{len(got)} of {n} taken at stop'
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

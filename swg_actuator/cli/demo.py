@@ -160,6 +160,7 @@ def main(argv=None):
     ex.add_node(probe)
     qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
     states, setpoints, lags, rtf = [], [], [], []
+    recorded = [0]      # joint_states in the bag, from the recorder's diagnostics
 
     def stamp(m):
         return stamp_to_ns(m.header.stamp) * 1e-9
@@ -172,9 +173,11 @@ def main(argv=None):
 
     def on_diag(arr):
         for st in arr.status:
+            kv = {v.key: v.value for v in st.values}
             if st.name == 'sim_node: loop':
-                kv = {v.key: v.value for v in st.values}
                 rtf.append((float(kv['real_time_factor']), int(kv['overruns'])))
+            elif st.name == 'analyzer_node: recorder':
+                recorded[0] = int(kv.get('recorded /joint_states', 0))
     probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
 
     logs = {n: open(log_dir / f'{bag.name}_{n}.log', 'w') for n in names}
@@ -217,6 +220,10 @@ def main(argv=None):
             print(f'demo: loop closed {time.monotonic() - started:.1f} s after the start, '
                   f'running {args.duration:g} s ...', flush=True)
             if 'analyzer_node' in procs:
+                # The run counts from when the bag has the loop too: on a busy machine
+                # the recorder's readers were seen to match 7 s after the probe's.
+                spin_until(lambda: recorded[0] > 0, LOOP_TIMEOUT_S,
+                           lambda: 'joint_states in the bag (analyzer_node)')
                 # The recorder has it all; on 2 cores a fifth process taking every
                 # 1 kHz message costs the loop its margin (overruns, command stalls).
                 for sub in loop_subs:

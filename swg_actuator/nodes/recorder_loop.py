@@ -257,14 +257,20 @@ class RecorderLoop:
         self._thread.start()
 
     def stop(self, timeout=2.0):
-        """Stop the thread, then take what is still queued (context still valid)."""
+        """Stop the thread, then take everything still queued (context still valid).
+
+        Every queue to its end, not one batch of each: a recorder behind by seconds at
+        SIGINT (seen: 8 s on a busy machine) would otherwise close its bag without
+        the thousands of states its readers had already acknowledged.
+        """
         self._running = False
         if self._thread is not None:
             self._thread.join(timeout)
         if self._node.context.ok():
             with self._lock:
                 for s in list(self._subs.values()):
-                    self._drain(s)
+                    while self._drain(s) == _BATCH:
+                        pass
 
     def _run(self):
         wait_set, size = None, None
@@ -315,15 +321,17 @@ class RecorderLoop:
             self._on_error(name, exc)
 
     def _drain(self, s):
+        """Take up to ``_BATCH`` messages of ``s``; return how many were taken."""
         sub = s.sub
         handle, msg_type, name, on_message = sub.handle, sub.msg_type, s.name, self._on_message
         with handle:                       # once per batch, not per message
             take = handle.take_message
-            for _ in range(_BATCH):
+            for k in range(_BATCH):
                 item = take(msg_type, True)
                 if item is None:
-                    return
+                    return k
                 try:
                     on_message(name, *item)
                 except Exception as exc:  # noqa: BLE001 - one message must not end recording
                     self._on_error(name, exc)
+        return _BATCH
