@@ -26,7 +26,11 @@ a later run loads everything from the cache in about a second.
 import sys
 import time
 
-__all__ = ['warm', 'progress_printer', 'main']
+__all__ = ['warm', 'progress_printer', 'main', 'COMPILE_NOTICE_S']
+
+#: A kernel load slower than this (s) was a compile (a warm load takes under a second):
+#: then said, so that a first start's ~30 s of silence has a reason.
+COMPILE_NOTICE_S = 3.0
 
 
 def _gear():

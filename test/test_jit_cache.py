@@ -126,6 +126,8 @@ def test_another_copy_of_the_same_kernels_loads_them_from_the_cache(tmp_path):
     assert there['hits'] >= 1 and there['misses'] == 0, (here, there)
 
 
+@pytest.mark.skipif(bool(os.environ.get('NUMBA_CACHE_DIR')),
+                    reason="a user's NUMBA_CACHE_DIR keeps numba's own locator")
 def test_kernels_are_filed_by_their_path_in_the_package():
     from numba.core import caching
     from swg_actuator.model import dynamics

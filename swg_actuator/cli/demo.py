@@ -140,9 +140,9 @@ def main(argv=None):
     }
     # The nodes' kernels first, here: from a cold cache (a first run) they compile for
     # ~30 s of one core, which the nodes would otherwise pay side by side, silently.
-    from swg_actuator.jit_warm import progress_printer, warm
+    from swg_actuator.jit_warm import COMPILE_NOTICE_S, progress_printer, warm
     taken = warm(progress_printer('demo: kernels of the'), only=('gear', 'controller'))
-    if sum(s for _, s in taken) > 5.0:
+    if sum(s for _, s in taken) > COMPILE_NOTICE_S:
         print('demo: kernels compiled and cached; later runs load them in about a second',
               flush=True)
     names = list(NODES)

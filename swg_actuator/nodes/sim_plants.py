@@ -44,6 +44,7 @@ from swg_actuator.model.ratings import RatingBank, RatingMonitor, ratings_from_v
 from swg_actuator.robot.simulator import RobotSimulator
 from swg_actuator.model.joints import O_EFFORT, O_MOTOR_POSITION, O_MOTOR_TORQUE, O_POSITION
 from swg_actuator.model.simulator import GearSimulator
+from swg_actuator.jit_warm import COMPILE_NOTICE_S
 from swg_actuator.nodes.polling import PolledSubscription, SubscriberCheck
 from swg_actuator.nodes.raw_message import joint_state_message, JointStateLayout, RawMessage
 from swg_actuator.robot.commands import CommandRouter
@@ -62,11 +63,6 @@ COMMAND_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 #: Not transient-local: with 5 s of history on four topics every recorder that joined
 #: got a 20 000-message burst, and fell seconds behind replaying it.
 STATE_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-
-
-#: A kernel load slower than this (s) was a compile: said in the log, so that a first
-#: start's ~30 s of silence has a reason.
-COMPILE_NOTICE_S = 3.0
 
 
 def load_kernels(node, call) -> None:
