@@ -27,7 +27,7 @@ from swg_actuator.analysis.latency import stamp_to_ns
 from swg_actuator.loop.witness import MachineWitness
 
 __all__ = ['DOMAIN_ID', 'child_env', 'NodeProcess', 'Probe', 'stamp_ns', 'level_of',
-           'unless_frozen', 'FROZEN_MS']
+           'unless_frozen', 'FROZEN_MS', 'Starved']
 
 DOMAIN_ID = int(os.environ.get('ROS_DOMAIN_ID') or (os.getpid() % 100) + 1)
 os.environ['ROS_DOMAIN_ID'] = str(DOMAIN_ID)
@@ -48,6 +48,15 @@ def child_env():
 FROZEN_MS = 50.0
 
 
+class Starved(AssertionError):
+    """An assertion failed in a run whose node under test said it lost the CPU.
+
+    Raised by a ``run`` given to :func:`unless_frozen`, with the node's own figure
+    (e.g. sim_node's ``max_lateness_ms``) in the message: a process starved of the
+    CPU while the rest of the machine ran, which a bare witness does not see.
+    """
+
+
 def unless_frozen(run, tmp_path):
     """Return ``run(run_dir)``; run it once more if the whole machine froze meanwhile.
 
@@ -55,7 +64,8 @@ def unless_frozen(run, tmp_path):
     sim_node then catches up, or slips beyond max_catch_up, and what a real-time run
     compares lands tens of periods late.  A bare witness process tells such a freeze
     from a fault of the loop (it stalls too).  An assertion that fails in a frozen
-    run counts as that freeze; the test fails if the machine froze in both runs.
+    run counts as that freeze, and so does a :class:`Starved` one; the test fails if
+    both runs froze or starved.
     """
     froze = []
     for attempt in range(2):
@@ -68,12 +78,13 @@ def unless_frozen(run, tmp_path):
             except AssertionError as exc:
                 failure = exc
         worst = witness.worst_ms()
-        if worst < FROZEN_MS:
+        if worst < FROZEN_MS and not isinstance(failure, Starved):
             if failure is not None:
                 raise failure
             return result
-        froze.append(round(worst, 1))
-    raise AssertionError(f'the machine froze in both runs (a bare process stalled {froze} ms)')
+        froze.append(f'a bare process stalled {worst:.1f} ms'
+                     + (f'; {failure}' if isinstance(failure, Starved) else ''))
+    raise AssertionError(f'the machine froze or the node starved in both runs: {froze}')
 
 
 def stamp_ns(stamp):

@@ -13,7 +13,11 @@ from swg_actuator.nodes.node_parameters import check_sim_runtime, SIM_NODE_SCHEM
 from swg_actuator.schema import ParameterError
 
 Msg = namedtuple('Msg', 'stamp_ns value')
+#: A command with its receive stamp on the wall clock (ns).
+Arrived = namedtuple('Arrived', 'stamp_ns value received')
 MS = 1_000_000
+#: Wall clock minus steady clock in _FakeTime (ns): any offset, not a round number.
+WALL_OFFSET = 1_765_000_000_123_456_789
 
 
 class _FakeCommands:
@@ -21,7 +25,8 @@ class _FakeCommands:
         self.queue = []
 
     def take_all(self):
-        out, self.queue = [(m, {'received_timestamp': 0}) for m in self.queue], []
+        out = [(m, {'received_timestamp': getattr(m, 'received', 0)}) for m in self.queue]
+        self.queue = []
         return out
 
     def wait(self, timeout):
@@ -131,6 +136,9 @@ class _FakeTime:
     def monotonic_ns(self):
         return self.now
 
+    def time_ns(self):
+        return self.now + WALL_OFFSET
+
     def sleep_until(self, deadline_ns):
         self.events.append(('sleep', deadline_ns))
         if deadline_ns > self.now:
@@ -172,6 +180,29 @@ def test_with_a_lead_a_late_wake_up_publishes_the_owed_states_at_once(monkeypatc
         (1 * MS, False), (2 * MS, False), (3 * MS, True)]
     assert all(now == 3_200_000 for _, now, _, _ in published)   # none held back
     assert loop.k == 3 and loop.clock.overruns == 2
+
+
+def test_a_late_wake_up_applies_each_command_from_the_period_it_arrived_in(monkeypatch):
+    # lead 0.3 ms: the loop should wake at 0.7 ms for step 0 → 1 and wakes at 4.2 ms;
+    # steps 0 → 4 are owed.  The commands arrived at 0.5, 0.8, 2.6 and 3.9 ms: on time
+    # they would have acted over steps 0→1, 1→2, 2→3 and (after 3.7 ms) from 4→5 on.
+    # Applying the newest to the whole burst, as before, gave [4, 4, 4, 4].
+    loop, fake = _timed_loop(monkeypatch, lead_ns=300_000, late_ns=3_500_000)
+    plant = loop.plant
+    held = []
+    plant.step = lambda dt, load: held.append(plant.held)
+    plant.commands.queue = [Arrived(0, float(i + 1), t + WALL_OFFSET)
+                            for i, t in enumerate((500_000, 800_000, 2_600_000, 3_900_000))]
+    loop.realtime_once()
+    assert loop.k == 4 and loop.clock.overruns == 3
+    assert held == [1.0, 2.0, 3.0, 3.0]
+    assert plant.held == 4.0                        # it acts from the next period on
+    # without a receive stamp a command counts as arrived at the wake-up (6.7 ms, due
+    # for 4.7 ms): steps 4 → 7 are owed, and it acts over the last, 6 → 7
+    fake.late = 2_000_000
+    plant.commands.queue = [Msg(0, 5.0)]
+    loop.realtime_once()
+    assert held[4:] == [4.0, 4.0, 5.0]
 
 
 def test_a_lead_of_a_whole_period_is_refused_naming_the_period():

@@ -18,9 +18,10 @@ replayed through :func:`~swg_actuator.robot.batch.simulate_robot`:
 and the tracking error is what the batch simulator predicts for the ideal stream.
 """
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
-from ros_harness import DOMAIN_ID, NodeProcess, Probe, stamp_ns, unless_frozen
+from ros_harness import DOMAIN_ID, NodeProcess, Probe, stamp_ns, Starved, unless_frozen
 from sensor_msgs.msg import JointState
 from topic_based_system import (ControllerManagerLoop, hardware_info,
                                 JointTrajectoryStreamer, TopicBasedSystem, TrajectoryPoint)
@@ -56,12 +57,24 @@ def _state_row(m):
             tuple(m.effort))
 
 
-def _run(probe, tmp, sim_args, threshold, use_sim_time, settle_ns):
+def _timing_rows(arr):
+    """(stamp ns, worst wake-up lateness ms, worst command delivery ms) of a sim report."""
+    kv = {st.name: {v.key: v.value for v in st.values} for st in arr.status}
+    if 'sim_node: loop' not in kv or 'sim_node: command' not in kv:
+        return None
+    return (stamp_ns(arr.header.stamp), float(kv['sim_node: loop']['max_lateness_ms']),
+            float(kv['sim_node: command']['command_delivery_max_ms']))
+
+
+def _run(probe, tmp, sim_args, threshold, use_sim_time, settle_ns, timing=None):
+    """Run the trajectory; ``timing``: a list for sim_node's reports (_timing_rows)."""
     info = hardware_info(ROBOT)
     if threshold is not None:
         info.hardware_parameters['trigger_joint_command_threshold'] = str(threshold)
     hw = TopicBasedSystem(info)
     states = probe.collect(JointState, hw.states_topic, _state_row)
+    if timing is not None:
+        timing_rows = probe.collect(DiagnosticArray, '/diagnostics', _timing_rows)
     sim = NodeProcess('sim_node', ['-p', f'robot_description:={ROBOT}', *sim_args],
                       log_dir=tmp)
     cm = None
@@ -76,6 +89,11 @@ def _run(probe, tmp, sim_args, threshold, use_sim_time, settle_ns):
         end = cm.sent[0][0] + MOVE_NS + settle_ns
         probe.spin_until(lambda: states[-1][0] >= end, 120.0,
                          f'states up to {end * 1e-9:.3f} s')
+        if timing is not None:
+            # the report that covers the last state compared (2 Hz: within 0.5 s)
+            probe.spin_until(lambda: any(r and r[0] >= end for r in timing_rows), 30.0,
+                             'sim_node\'s report after the run')
+            timing += [r for r in timing_rows if r]
         assert cm.error is None, cm.error
         assert sim.alive(), sim.log()
     finally:
@@ -165,21 +183,41 @@ def _ideal_commands(stamps, start_ns):
 _MAX_DELAY = 3
 
 
-def _realtime_run(probe, tmp_path):
+def _realtime_run(probe, tmp_path, check):
+    """Run in real time and ``check(info, states, cm, timing)``.
+
+    Inside :func:`~ros_harness.unless_frozen`: a run the whole machine froze in (its
+    states land tens of periods late) is run again, its comparison included, and so
+    is one whose comparison failed while sim_node reported a command delivered more
+    than _MAX_DELAY − 1 periods after it was sent (the middleware's send and receive
+    stamps): with the publish lead that command acted later than R_MAX_DELAY, which
+    no replay of the family places.  A process starved of the CPU receives late.
+    """
     def run(run_dir):
-        out = _run(probe, run_dir, [], threshold=None, use_sim_time=False,
-                   settle_ns=500_000_000)
-        # A slip of sim_node (re-anchored stamps) shows as a stamp off the grid; checked
-        # here, so that a slip in a run the whole machine froze in runs it again.
-        stamps = np.array([s[0] for s in out[1]], dtype=np.int64)
+        timing = []
+        info, states, cm = _run(probe, run_dir, [], threshold=None, use_sim_time=False,
+                                settle_ns=500_000_000, timing=timing)
+        # A slip of sim_node (re-anchored stamps) shows as a stamp off the grid.
+        stamps = np.array([s[0] for s in states], dtype=np.int64)
         assert not np.any((stamps - stamps[0]) % H_NS), \
             'sim_node re-anchored its stamps (a slip) during the run'
-        return out
+        delivery_ms = max(r[2] for r in timing)
+        try:
+            return check(info, states, cm, timing)
+        except AssertionError as exc:
+            if delivery_ms * 1e6 > (_MAX_DELAY - 1) * H_NS:
+                raise Starved(f'{exc} (a command took {delivery_ms:.1f} ms to reach '
+                              'sim_node)') from exc
+            raise
     return unless_frozen(run, tmp_path)
 
 
 def test_realtime_trajectory_with_default_threshold(probe, tmp_path):
-    info, states, cm = _realtime_run(probe, tmp_path)
+    _realtime_run(probe, tmp_path, _check_realtime)
+
+
+def _check_realtime(info, states, cm, timing):
+    """Compare the live states of one real-time run with the replays of its commands."""
     assert TopicBasedSystem(info).threshold == 1e-5       # the plugin's default
     spec = load_robot_description(ROBOT)
     stamps, pos, vel, eff = _live(states, spec.names)
@@ -192,10 +230,11 @@ def test_realtime_trajectory_with_default_threshold(probe, tmp_path):
     n = int(steps[-1])
     grid = stamps[0] + H_NS * np.arange(n + 1)
     # Replays with every command applied d periods after the earliest step its stamp
-    # allows (d = 0: R0, d = 1: R1, ...).  A live run applies each command at R0's
-    # step or later: one period later when sim_node wakes just before the command
-    # arrives, more when it wakes late on the shared machine and catches up.  The
-    # live states lie within the family; the tolerance is twice the R0/R1 spread.
+    # allows (d = 0: R0, d = 1: R1, ...).  sim_node applies a command from the period
+    # it arrived in (a late wake-up of its loop included), so at R0's step or later:
+    # one period later when it arrives within the publish lead of a deadline, more
+    # when the machine delays it.  The live states lie within the family; the
+    # tolerance is twice the R0/R1 spread.
     delayed = []
     for d in range(_MAX_DELAY + 1):
         commands = {}
@@ -209,7 +248,15 @@ def test_realtime_trajectory_with_default_threshold(probe, tmp_path):
     # How far the whole family reaches: the bound on anything derived from the states.
     reach = max(np.max(np.abs(r - r0)) for r in delayed)
     err = np.min([np.abs(pos - r) for r in delayed], axis=0).max()
-    assert err <= 2 * spread + 1e-9, (err, spread)
+    if err > 2 * spread + 1e-9:
+        per_delay = np.abs(pos[None] - np.array(delayed)).max(axis=2)
+        worst = int(np.argmax(per_delay.min(axis=0)))
+        raise AssertionError(
+            f'live states outside the replays: error {err:.3e} rad > 2 x R0/R1 spread '
+            f'{spread:.3e} rad; worst at step {int(steps[worst])}, where R0..R{_MAX_DELAY} '
+            f'are off by {np.round(per_delay[:, worst], 6)} rad; sim_node\'s reports '
+            f'(stamp s, worst lateness ms, worst command delivery ms): '
+            f'{[(round(float(t - stamps[0]) * 1e-9, 1), a, b) for t, a, b in timing]}')
     assert spread > 0.0
     # Tracking error: the JTC command of step k−1→k against the state it produced,
     # with the desired path sampled every period (no threshold, no late update).
@@ -231,7 +278,9 @@ def test_realtime_trajectory_with_default_threshold(probe, tmp_path):
           f'rad, ideal stream {track_ideal:.4e} rad; replay error {err:.3e} rad, R0/R1 '
           f'spread {spread:.3e} rad, family reach {reach:.3e} rad, skipped writes '
           f'{cm.hw.skipped}, sent {len(cm.sent)}, cycles {len(cm.cycles)}, states '
-          f'{len(steps)} of {n + 1}')
+          f'{len(steps)} of {n + 1}; sim_node woke up to '
+          f'{max(r[1] for r in timing):.2f} ms late, commands took up to '
+          f'{max(r[2] for r in timing):.2f} ms in delivery')
     assert np.max(np.abs(pos[-1] - TARGETS)) < 1e-3, pos[-1]
     # With the default threshold the loop stops writing once the arm has arrived.
     assert cm.hw.skipped > 0

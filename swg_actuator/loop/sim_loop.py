@@ -7,9 +7,10 @@ parameters, topics and services to it.  Three ways to run it:
 
 * :meth:`SimLoop.realtime_once` (its own thread): sleep to ``lead`` before the
   deadline of step k+1, take the newest commands, integrate every period the clock
-  says is owed (a late wake-up is caught up with the held command; beyond
-  ``max_catch_up`` a slip), then sleep to the deadline and publish state k+1, so that
-  the time a state goes out does not vary with the time its integration took;
+  says is owed (a late wake-up is caught up, each command acting from the period it
+  arrived in; beyond ``max_catch_up`` a slip), then sleep to the deadline and publish
+  state k+1, so that the time a state goes out does not vary with the time its
+  integration took;
 * :meth:`SimLoop.lockstep_once` (its own thread, simulated clock): step k+1 only once
   state k is answered (single gear: the command stamped t_k; robot: the first command
   after state k, waiting only after every ``command_every``-th state), at most
@@ -81,7 +82,8 @@ class SimLoop:
         self.load = 0.0
         self.time_scale = clock.time_scale
         self.published = 0           # state messages sent (diagnostics, exit log)
-        self.latency_ns = 0          # state stamp → command receipt, last command
+        self.latency_ns = 0          # command stamp → its receipt, last command
+        self.delivery_max_ns = 0     # command sent → received, worst since take_delivery_max()
         self.last_level = None       # command level last reported
         self.lead_ns = 0
 
@@ -104,7 +106,7 @@ class SimLoop:
         now = time.monotonic_ns()
         # A freeze of the loop itself does not age the command (CommandWatch.passed).
         self.watch.passed(now, self.clock.period_ns)
-        self.catch_up(self.clock.target_step(now + lead), hold=lead > 0)
+        self.catch_up(self.clock.target_step(now + lead), hold=lead > 0, by_arrival=True)
 
     def tick_once(self, clock_ns: int) -> None:
         """Catch up to an external clock reading ``clock_ns`` (use_sim_time)."""
@@ -113,16 +115,44 @@ class SimLoop:
             return
         self.catch_up(self.clock.target_from_stamp(clock_ns))
 
-    def catch_up(self, target: int, hold: bool = False) -> None:
+    def catch_up(self, target: int, hold: bool = False, by_arrival: bool = False) -> None:
         """Take the commands, then integrate every period up to step ``target``.
 
+        ``by_arrival`` (real time): a burst (a late wake-up) applies each command from
+        the step the loop would have applied it to had it woken on time, by its
+        arrival (the middleware's receive stamp), not the newest one over periods
+        before it came.  Otherwise (an external clock) the newest acts over the burst.
         ``hold``: publish the newest state at its deadline, not when it is integrated.
         """
-        self.take_commands()
-        self.supervise()
+        taken = self.plant.commands.take_all()
         steps = self.clock.owed(target, time.monotonic_ns())   # beyond the bound: a slip
+        due = self._by_arrival(taken) if by_arrival and steps > 1 else []
+        for msg, info in (taken if not due else ()):
+            self.on_command(msg, info)
+        while due and due[0][0] <= self.k:
+            self.on_command(*due.pop(0)[1:])
+        self.supervise()
         if steps:
-            self.step_and_publish(steps, hold)
+            self.step_and_publish(steps, hold, due)
+
+    def _by_arrival(self, taken):
+        """Return ``[(j, msg, info)]``: each command for step j → j+1, oldest first.
+
+        The loop on time takes commands ``lead_ns`` before step m's deadline m_m and
+        holds them over step m−1 → m, so a command received at steady time r acts
+        from j = (first m with m_m − lead ≥ r) − 1.  The receive stamp is on the wall
+        clock; the offset to the steady clock is read once (their drift over one
+        burst is nil).  No receive stamp: taken as arrived now.
+        """
+        now, wall = time.monotonic_ns(), time.time_ns()
+        out = []
+        for msg, info in taken:
+            received = info.get('received_timestamp', 0)
+            arrived = now - (wall - received) if received else now
+            out.append((self.clock.first_due(min(arrived, now) + self.lead_ns) - 1, msg,
+                        info))
+        out.sort(key=lambda e: e[0])        # stable: equal steps keep arrival order
+        return out
 
     def lockstep_once(self) -> None:
         """Wait (bounded) for the answer to state k, then take step k+1."""
@@ -147,14 +177,19 @@ class SimLoop:
         self.check_level()
 
     # -- stepping and publishing ----------------------------------------------------------
-    def step_and_publish(self, steps: int, hold: bool = False) -> None:
+    def step_and_publish(self, steps: int, hold: bool = False, due=()) -> None:
         """Take ``steps`` periods; publish every state on the state topic, the rest once.
 
         ``hold``: the newest state goes out at its deadline (a catch-up burst's earlier
-        states, already due, at once).
+        states, already due, at once).  ``due``: ``[(j, msg, info)]`` commands to take
+        before step j → j+1 (:meth:`_by_arrival`); those due later act from the next
+        period on.
         """
+        due = list(due)
         with self.lock:
             for i in range(steps):
+                while due and due[0][0] <= self.k:
+                    self.on_command(*due.pop(0)[1:], locked=True)
                 self.plant.step(self.dt, self.load)
                 self.clock.k += 1
                 if i < steps - 1:
@@ -167,6 +202,8 @@ class SimLoop:
                 # Under the lock: a reset or a parameter set must not land between the
                 # state integrated and the state published (at most lead_ns).
                 precise_sleep_until(self.clock.deadline_ns(self.k))
+            for _, msg, info in due:
+                self.on_command(msg, info, locked=True)
             self.watch.new_state(time.monotonic_ns())
             self.publish_state()
 
@@ -184,8 +221,11 @@ class SimLoop:
         for msg, info in self.plant.commands.take_all():
             self.on_command(msg, info)
 
-    def on_command(self, msg, info) -> None:
-        """Check one command message and hold what it commands (never integrate junk)."""
+    def on_command(self, msg, info, locked: bool = False) -> None:
+        """Check one command message and hold what it commands (never integrate junk).
+
+        ``locked``: the caller holds :attr:`lock` (inside a burst).
+        """
         value = None if msg is None else self.plant.command_value(msg)
         if value is None:
             self.watch.reject()
@@ -194,13 +234,26 @@ class SimLoop:
         ours = not self.stamped_answers or stamp_ns == self.clock.state_ns(self.k)
         if not self.watch.offer(ours):
             return
-        with self.lock:
+        if locked:
             self.plant.accept(value)
+        else:
+            with self.lock:
+                self.plant.accept(value)
         if stamp_ns and not self.clock.simulated:
             self.latency_ns = info['received_timestamp'] - stamp_ns
+        sent = info.get('source_timestamp', 0)
+        if sent:
+            # the middleware's own stamps: what the machine added to the command, not
+            # how long its sender took from stamping it to sending it
+            self.delivery_max_ns = max(self.delivery_max_ns, info['received_timestamp'] - sent)
         if self.watch.accepted(time.monotonic_ns()):
             self.log('info', 'commands received: control resumed')
             self.report()
+
+    def take_delivery_max(self) -> int:
+        """Return the worst command delivery time (ns) since the last call; start anew."""
+        worst, self.delivery_max_ns = self.delivery_max_ns, 0
+        return worst
 
     def supervise(self) -> None:
         """Drop to the plant's safe state once the last command is too old."""

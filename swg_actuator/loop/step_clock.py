@@ -2,13 +2,14 @@
 
 State k carries the stamp t_k = t_0 + k/rate.  Step k is due at the steady-clock
 deadline m_k = m_b + (k − k_b)/(rate·s) from an anchor (m_b, k_b), with s the time
-scale (1 in real time).  A loop that wakes late owes several steps: they are taken
-with the held command (counted as overruns), so simulated time never drifts from
-the clock; beyond ``max_catch_up`` seconds it re-anchors instead (a slip) rather
-than integrate a burst no controller saw.  In real time a slip also re-reads the
-wall clock for the stamps, so each state stays stamped when it is published; with
-a simulated clock only the deadline moves: simulated time slows down (the
-real-time factor shows it) and never jumps.
+scale (1 in real time).  A loop that wakes late owes several steps: it takes
+them at once (counted as overruns; :mod:`swg_actuator.loop.sim_loop` gives
+each the commands that had arrived by the time it would have woken for it), so
+simulated time never drifts from the clock; beyond ``max_catch_up`` seconds it
+re-anchors instead (a slip) rather than integrate a burst no controller saw.  In
+real time a slip also re-reads the wall clock for the stamps, so each state stays
+stamped when it is published; with a simulated clock only the deadline moves:
+simulated time slows down (the real-time factor shows it) and never jumps.
 """
 
 import time
@@ -83,6 +84,23 @@ class StepClock:
         """Return the step index the steady clock says the loop should be at."""
         base_ns, base_k = self.base
         return base_k + int((steady_ns - base_ns) * 1e-9 * self._scale * self.rate)
+
+    def first_due(self, steady_ns: int) -> int:
+        """Return the first step due at or after the steady time ``steady_ns``.
+
+        The smallest m with m_m ≥ ``steady_ns`` (``deadline_ns``), m_m ascending in m.
+
+        >>> c = StepClock(1000.0, simulated=False)
+        >>> c.anchor(0, steady_ns=0)
+        >>> c.first_due(1_000_000), c.first_due(1_000_001), c.first_due(-5)
+        (1, 2, 0)
+        """
+        m = self.target_step(steady_ns)
+        while self.deadline_ns(m) < steady_ns:
+            m += 1
+        while self.deadline_ns(m - 1) >= steady_ns:
+            m -= 1
+        return m
 
     def target_from_stamp(self, clock_ns: int) -> int:
         """Return the step index of an external clock reading (``use_sim_time``)."""

@@ -15,6 +15,7 @@ import signal
 import sys
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -25,7 +26,22 @@ from swg_actuator.nodes.loop_thread import describe_error, loop_failures
 from swg_actuator.nodes.ros_params import warn_unknown_overrides
 from swg_actuator.schema import ParameterError
 
-__all__ = ['make_executor', 'spin', 'run_node', 'usage']
+__all__ = ['make_executor', 'spin', 'run_node', 'usage', 'wait_acknowledged', 'ACK_TIMEOUT_S']
+
+#: How long a node's stop() waits for reliable readers to acknowledge its last messages (s).
+ACK_TIMEOUT_S = 4.0
+
+
+def wait_acknowledged(publisher, timeout=ACK_TIMEOUT_S) -> bool:
+    """Wait until every reliable reader acknowledged what ``publisher`` sent; True if so.
+
+    For a node's stop(), with the context still valid (``run_node(own_signals=True)``):
+    a writer that leaves takes with it what a reader has not received yet, e.g. a
+    recorder waiting for the repair of a lost datagram (seen in the demo's bags:
+    setpoint's last 2.7 s missing while sim_node's states, which waited, were whole).
+    """
+    return publisher.wait_for_all_acked(Duration(seconds=timeout))
+
 
 RCLError = _rclpy.RCLError
 

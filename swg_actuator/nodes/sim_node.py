@@ -22,7 +22,6 @@ import time
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import Float64
@@ -40,15 +39,13 @@ from swg_actuator.nodes.node_parameters import (check_sim_runtime, joint_schemas
 from swg_actuator.nodes.loop_thread import LoopThread
 from swg_actuator.nodes.raw_message import RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.nodes.runtime import run_node
+from swg_actuator.nodes.runtime import ACK_TIMEOUT_S, run_node, wait_acknowledged
 from swg_actuator.nodes.sim_plants import COMMAND_QOS, GearPlant, RobotPlant
 from swg_actuator.schema import ParameterError, Schema
 from swg_actuator.stamps import ns_to_text
 
 __all__ = ['SimNode', 'main']
 
-#: How long stop() waits for reliable readers to acknowledge the last states (s).
-_ACK_TIMEOUT_S = 4.0
 _LEVELS = (diag.OK, diag.WARN, diag.ERROR)
 _GEAR_LEVELS = (diag.OK, diag.WARN, diag.ERROR)   # model.ratings OK, WARN, ERROR
 
@@ -154,12 +151,12 @@ class SimNode(Node):
         if self._thread is not None:
             self._thread.stop()
         # Reliable readers (a recorder) may still be catching up: give them the tail.
-        acked = self.plant.state_pub.wait_for_all_acked(Duration(seconds=_ACK_TIMEOUT_S))
+        acked = wait_acknowledged(self.plant.state_pub)
         loop = self.loop
         print(f'sim_node: published {loop.published} joint_states, stamps '
               f'{ns_to_text(loop.clock.state_ns(0))}..{ns_to_text(loop.clock.state_ns(loop.k))}'
               + ('' if acked else f' (not all acknowledged by the readers within '
-                                  f'{_ACK_TIMEOUT_S:g} s: the newest may be lost to them)'),
+                                  f'{ACK_TIMEOUT_S:g} s: the newest may be lost to them)'),
               flush=True)
 
     def _log(self, level, text):
@@ -227,6 +224,7 @@ class SimNode(Node):
         values = {'command_age_s': watch.age(now_ns), 'load_torque_Nm': self.loop.load,
                   'command_timeout_s': watch.timeout,
                   'loop_latency_ms': self.loop.latency_ns * 1e-6,
+                  'command_delivery_max_ms': self.loop.take_delivery_max() * 1e-6,
                   'rejected_load': self.counts['rejected_load'], **watch.counts,
                   **self.plant.command_counts()}
         level = _LEVELS[self.loop.command_level()]
