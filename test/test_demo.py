@@ -15,13 +15,18 @@ def test_demo_runs_the_loop_and_prints_the_phase_lag(tmp_path):
     assert proc.returncode == 0, out
     lag = re.search(r'phase lag \(settled\)\s+([-\d.]+) deg', out)
     tail = re.search(r'phase lag \(last 5 per.\)\s+([-\d.]+) deg', out)
-    online = re.search(r'analyzer phase lag\s+([-\d.]+) deg', out)
+    online = re.search(r'analyzer phase lag\s+([-\d.]+) deg over ([\d.]+)-([\d.]+) s', out)
+    same = re.search(r'the bag, that window\s+([-\d.]+) deg', out)
     bag = re.search(r'^\s+bag\s+(\S+)$', out, re.MULTILINE)
-    assert lag and tail and online and bag, out
+    assert lag and tail and online and same and bag, out
     # The nominal gear at 1 Hz lags about 3.3° (batch core: 3.10° after 2 s of settling).
     assert 1.0 < float(lag.group(1)) < 8.0, out
-    # Same window as the online analyzer (its last figure is ≤ 0.5 s older); the
-    # 0.2° agreement on one record is test_recording_loop's, this one only says
-    # the demo reports what the analyzer saw.
-    assert abs(float(tail.group(1)) - float(online.group(1))) < 0.5, out
+    assert 1.0 < float(tail.group(1)) < 8.0, out
+    # The analyzer's last figure is the bag's over the analyzer's own window (same
+    # samples, same fit; each printed to 0.01°), wherever that window lies: on a busy
+    # machine the recorder trails by seconds.  The window is whole periods, at most
+    # analyzer_node's window_periods (5).
+    assert abs(float(same.group(1)) - float(online.group(1))) <= 0.011, out
+    periods = float(online.group(3)) - float(online.group(2))
+    assert 1 <= round(periods) <= 5 and abs(periods - round(periods)) < 0.011, out
     assert (tmp_path / bag.group(1) / 'metadata.yaml').is_file(), out

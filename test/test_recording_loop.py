@@ -28,7 +28,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 from std_msgs.msg import Float64
 
-from swg_actuator.analysis.loop import sine_figures
+from swg_actuator.analysis.loop import sine_figures, window_cut
 from swg_actuator.cli.analyze_bag import main as analyze_bag
 from swg_actuator.stamps import text_to_ns
 
@@ -138,20 +138,14 @@ def test_live_loop_recorded_without_loss(tmp_path):
                     f'(stamp, ns): {gaps[:10]}\nsim log tail: {sim.log()[-600:]}'
                     f'\nanalyzer log tail: {ana.log()[-600:]}')
     assert len(set(stamps)) == count            # no duplicates from re-subscribing
-    # The online window cut from the bag by its stamps and fitted offline.  sine_figures
-    # ends a window at the stream that ends first, so the stream holding the end stamp is
-    # cut there and the other a tenth of a period later; both start a tenth of a period
-    # early (the fit keeps whole periods back from the end).
+    # The online window cut from the bag by its stamps and fitted offline.
     lo, hi = text_to_ns(online['window_start_stamp']), text_to_ns(online['window_end_stamp'])
     f = float(online['frequency_hz'])
-    margin = round(0.1e9 / f)
-
-    def cut(rows):
-        end = hi if any(r[0] == hi for r in rows) else hi + margin
-        return np.array([r for r in rows if lo - margin <= r[0] <= end], dtype=float)
-
-    sp, js = cut(sp_rows), cut(js_rows)
-    t_sp, t_js = (sp[:, 0] - lo) * 1e-9, (js[:, 0] - lo) * 1e-9
+    sp_ns = np.array([r[0] for r in sp_rows], dtype=np.int64)
+    js_ns = np.array([r[0] for r in js_rows], dtype=np.int64)
+    sp_in, js_in = window_cut(sp_ns, js_ns, lo, hi, f)
+    sp, js = np.array(sp_rows)[sp_in], np.array(js_rows)[js_in]
+    t_sp, t_js = (sp_ns[sp_in] - lo) * 1e-9, (js_ns[js_in] - lo) * 1e-9
     window = sine_figures(t_sp, sp[:, 1], t_js, js[:, 2], f, theta_m=js[:, 1])
     assert window is not None, (online, sp.shape, js.shape)
     online_lag = float(online['phase_lag_deg'])

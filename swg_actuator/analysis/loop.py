@@ -12,7 +12,7 @@ from .sine import (amplitude_ratio_db, estimate_frequency, fit_sine, max_harmoni
                    phase_difference, zero_crossing_flattening)
 from .step import find_steps, step_metrics
 
-__all__ = ['classify_setpoint', 'analyze_loop', 'sine_figures', 'active_part']
+__all__ = ['classify_setpoint', 'analyze_loop', 'sine_figures', 'active_part', 'window_cut']
 
 # A sampled sine never repeats a value from one sample to the next, a step/square setpoint
 # does almost always: this fraction of "unchanged" samples separates the two.
@@ -136,6 +136,49 @@ def sine_figures(t_sp, sp, t_js, theta_o, frequency, theta_m=None, torque=None, 
         thd_output=f_out.thd, thd_torque=thd_tq, flattening_torque=flat_tq,
         reference_amplitude=f_ref.amplitude, output_amplitude=f_out.amplitude,
         periods=float(n_per), t_start=float(t0), t_end=float(t1))
+
+
+def window_cut(sp_ns, js_ns, start_ns, end_ns, frequency):
+    """Select the samples of a window that an analysis named by its stamps.
+
+    analyzer_node's ``analyzer_node: analysis`` status names its last sine window by
+    ``window_start_stamp`` and ``window_end_stamp`` (header stamps, ns).  Cut from a
+    record by those stamps and passed to :func:`sine_figures`, the same samples give
+    the same fit.  :func:`sine_figures` ends a window at the stream that ends first and
+    keeps whole periods back from there, so the stream holding the end stamp is cut at
+    it and the other one a tenth of a period later; both start a tenth of a period
+    early.
+
+    Parameters
+    ----------
+    sp_ns, js_ns : array_like of int
+        Setpoint and joint_states header stamps (ns).
+    start_ns, end_ns : int
+        The window's first and last stamps (ns).
+    frequency : float
+        Excitation frequency (Hz).
+
+    Returns
+    -------
+    (ndarray of bool, ndarray of bool)
+        Masks of ``sp_ns`` and ``js_ns``.
+
+    Examples
+    --------
+    A 20 MHz window (margin 5 ns) from 10 to 25 ns; joint_states holds the end stamp:
+
+    >>> sp, js = window_cut([0, 10, 20, 30], [5, 15, 25, 35], 10, 25, 2e7)
+    >>> sp.tolist(), js.tolist()
+    ([False, True, True, True], [True, True, True, False])
+    """
+    sp_ns, js_ns = np.asarray(sp_ns, np.int64), np.asarray(js_ns, np.int64)
+    margin = round(0.1e9 / frequency)
+    lo = int(start_ns) - margin
+
+    def cut(ns):
+        end = int(end_ns) if np.any(ns == end_ns) else int(end_ns) + margin
+        return (ns >= lo) & (ns <= end)
+    return cut(sp_ns), cut(js_ns)
 
 
 def analyze_loop(t_sp, sp, t_js, theta_o, theta_m=None, torque=None, ratio=None,

@@ -26,6 +26,7 @@ import numpy as np
 from swg_actuator.analysis.latency import stamp_to_ns
 from swg_actuator.analysis.online import DEFAULT_WINDOW_PERIODS
 from swg_actuator.model.parameters import preset, PRESETS
+from swg_actuator.stamps import text_to_ns
 
 __all__ = ['main']
 
@@ -124,7 +125,6 @@ def main(argv=None):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64
 
     env = dict(os.environ, PYTHONUNBUFFERED='1')
     log_dir = Path('swg_bags')
@@ -158,26 +158,40 @@ def main(argv=None):
     probe = rclpy.create_node('swg_demo_probe', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(probe)
-    qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
-    states, setpoints, lags, rtf = [], [], [], []
+    states, setpoints, windows, rtf = [], [], [], []
     recorded = [0]      # joint_states in the bag, from the recorder's diagnostics
-
-    def stamp(m):
-        return stamp_to_ns(m.header.stamp) * 1e-9
-    loop_subs = [
+    # What the nodes say in /diagnostics (2 Hz): the demo watches the loop there, not
+    # on its 1 kHz topics (a fifth process taking every message costs the loop its
+    # margin on 2 cores, and a probe that falls behind would see the loop late).
+    seen = {'joint_states (sim_node)': False, 'setpoint (setpoint_node)': False,
+            'motor torque (controller_node)': False}
+    if 'analyzer_node' not in names:        # no bag: the summary needs the streams
+        def stamp(m):
+            return stamp_to_ns(m.header.stamp)
+        qos = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
         probe.create_subscription(JointState, '/joint_states', lambda m: states.append(
-            (stamp(m), m.position[0], m.position[1], m.effort[0])), qos),
+            (stamp(m), m.position[0], m.position[1], m.effort[0])), qos)
         probe.create_subscription(JointState, '/setpoint', lambda m: setpoints.append(
-            (stamp(m), m.position[0])), qos)]
-    probe.create_subscription(Float64, '/analysis/phase_lag', lambda m: lags.append(m.data), 10)
+            (stamp(m), m.position[0])), qos)
 
     def on_diag(arr):
         for st in arr.status:
             kv = {v.key: v.value for v in st.values}
             if st.name == 'sim_node: loop':
                 rtf.append((float(kv['real_time_factor']), int(kv['overruns'])))
+                seen['joint_states (sim_node)'] |= int(kv['published_joint_states']) > 0
+            elif st.name == 'setpoint_node: setpoint':
+                seen['setpoint (setpoint_node)'] |= int(kv['published']) > 0
+            elif st.name == 'sim_node: command':
+                seen['motor torque (controller_node)'] |= (
+                    st.message == 'commands arriving'
+                    and float(kv.get('motor_command_Nm', 0.0)) != 0.0)
             elif st.name == 'analyzer_node: recorder':
                 recorded[0] = int(kv.get('recorded /joint_states', 0))
+            elif st.name == 'analyzer_node: analysis' and 'window_end_stamp' in kv:
+                # the figure analysis/phase_lag carried, with the window it came from
+                windows.append((float(kv['phase_lag_deg']), text_to_ns(kv['window_start_stamp']),
+                                text_to_ns(kv['window_end_stamp']), float(kv['frequency_hz'])))
     probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
 
     logs = {n: open(log_dir / f'{bag.name}_{n}.log', 'w') for n in names}
@@ -204,15 +218,16 @@ def main(argv=None):
         return True
 
     def missing():
-        return (' and '.join(what for what, got in (('joint_states (sim_node)', states),
-                                                    ('setpoint (setpoint_node)', setpoints))
-                             if not got) or 'motor torque (controller_node)')
+        return ' and '.join(what for what, got in seen.items() if not got)
+
+    def up():
+        return all(got for what, got in seen.items() if not what.startswith('motor'))
     code = 0
     try:
-        if not spin_until(lambda: states and setpoints, STARTUP_TIMEOUT_S, missing):
+        if not spin_until(up, STARTUP_TIMEOUT_S, missing):
             code = _fail(f'the nodes did not start within {STARTUP_TIMEOUT_S:g} s (no '
                          f'{missing()}); dead nodes: {dead() or "none"}; logs in {log_dir}/')
-        elif not spin_until(lambda: any(s[3] != 0.0 for s in states), LOOP_TIMEOUT_S, missing):
+        elif not spin_until(lambda: all(seen.values()), LOOP_TIMEOUT_S, missing):
             code = _fail(f'the loop did not close within {LOOP_TIMEOUT_S:g} s of the nodes '
                          'starting (no motor torque); '
                          f'dead nodes: {dead() or "none"}; logs in {log_dir}/')
@@ -224,10 +239,6 @@ def main(argv=None):
                 # the recorder's readers were seen to match 7 s after the probe's.
                 spin_until(lambda: recorded[0] > 0, LOOP_TIMEOUT_S,
                            lambda: 'joint_states in the bag (analyzer_node)')
-                # The recorder has it all; on 2 cores a fifth process taking every
-                # 1 kHz message costs the loop its margin (overruns, command stalls).
-                for sub in loop_subs:
-                    probe.destroy_subscription(sub)
             t_end = time.monotonic() + args.duration
             spin_until(lambda: time.monotonic() > t_end, args.duration + 5)
             if dead():
@@ -249,12 +260,12 @@ def main(argv=None):
         rclpy.try_shutdown(context=ctx)
     if code:
         return code
-    return _summary(args, states, setpoints, lags, rtf,
+    return _summary(args, states, setpoints, windows, rtf,
                     bag if 'analyzer_node' in procs else None)
 
 
 def _records(states, setpoints, bag):
-    """(t_sp, sp, t_js, θ_m, θ_o) in seconds from the first stamp: bag if any, else probe."""
+    """Return (t0_ns, sp_ns, sp, js_ns, θ_m, θ_o) by stamp (ns, rad): bag if any, else probe."""
     if bag is not None and bag.exists():
         from swg_actuator.bag.reader import BagReader
         from swg_actuator.bag.loop_record import load_loop
@@ -262,34 +273,55 @@ def _records(states, setpoints, bag):
             d, _ = load_loop(reader, '/setpoint', '/joint_states')
         if d is None:
             return None
-        return d.t_sp, d.sp, d.t_js, d.theta_m, d.theta_o
+        return (d.t0_ns, np.sort(d.sp_stamp_ns), d.sp, np.sort(d.js_stamp_ns), d.theta_m,
+                d.theta_o)
     if len(states) < 2 or len(setpoints) < 2:
         return None
-    st = np.array(sorted(states))
-    sp = np.array(sorted(setpoints))
-    t0 = min(st[0, 0], sp[0, 0])
-    return sp[:, 0] - t0, sp[:, 1], st[:, 0] - t0, st[:, 1], st[:, 2]
+    st, sp = sorted(states), sorted(setpoints)
+    st_ns = np.array([s[0] for s in st], dtype=np.int64)
+    sp_ns = np.array([s[0] for s in sp], dtype=np.int64)
+    return (int(min(st_ns[0], sp_ns[0])), sp_ns, np.array([s[1] for s in sp]), st_ns,
+            np.array([s[1] for s in st]), np.array([s[2] for s in st]))
 
 
-def _summary(args, states, setpoints, lags, rtf, bag):
+def _analyzer_window(window, rec):
+    """Fit the bag over the analyzer's last window: (lag deg, start s, end s, bag's lag deg).
+
+    Start and end count from the first joint_states (as the record's length does).
+    """
+    from swg_actuator.analysis.loop import sine_figures, window_cut
+    lag, lo, hi, f = window
+    _, sp_ns, sp, js_ns, _, theta_o = rec
+    sp_in, js_in = window_cut(sp_ns, js_ns, lo, hi, f)
+    same = sine_figures((sp_ns[sp_in] - lo) * 1e-9, sp[sp_in], (js_ns[js_in] - lo) * 1e-9,
+                        theta_o[js_in], f)
+    return lag, (lo - js_ns[0]) * 1e-9, (hi - js_ns[0]) * 1e-9, \
+        None if same is None else same.phase_lag_deg
+
+
+def _summary(args, states, setpoints, windows, rtf, bag):
     """Print the loop's figures with the analysis core (as ``analyze_bag`` does)."""
     from swg_actuator.analysis.loop import sine_figures
     rec = _records(states, setpoints, bag)
     if rec is None:
         return _fail('no setpoint/joint_states record to analyse')
-    t_sp, sp, t_js, theta_m, theta_o = rec
+    t0_ns, sp_ns, sp, js_ns, theta_m, theta_o = rec
+    t_sp, t_js = (sp_ns - t0_ns) * 1e-9, (js_ns - t0_ns) * 1e-9
     # Settled part: from when both streams exist (the setpoint may start well before
     # sim_node is up), after the sine's start_delay and two periods of excitation.
     start = max(t_sp[0], t_js[0]) + 0.5 + 2.0 / args.frequency
-    keep = t_js >= start
+    # The figures stop where the first stream stops: a recorder that fell behind may
+    # hold one topic's last seconds and not the other's (seen on a busy machine).
+    end = min(t_sp[-1], t_js[-1])
+    keep = (t_js >= start) & (t_js <= end)
     if keep.sum() < 100:
         return _fail('too few joint_states after the start of the sine; run longer '
                      f'(--duration, now {args.duration:g} s)')
     ratio = preset(args.preset)['gear.ratio']
     whole = sine_figures(t_sp[t_sp >= start], sp[t_sp >= start], t_js[keep], theta_o[keep],
                          args.frequency, theta_m=theta_m[keep], ratio=ratio)
-    # The online analyzer's window: its last window_periods periods.
-    last = t_js[-1] - DEFAULT_WINDOW_PERIODS / args.frequency
+    # The bag's last periods, as many as the online analyzer's window holds.
+    last = end - DEFAULT_WINDOW_PERIODS / args.frequency
     tail = sine_figures(t_sp[t_sp >= last], sp[t_sp >= last], t_js[t_js >= last],
                         theta_o[t_js >= last], args.frequency)
     err = np.interp(t_js[keep], t_sp, sp) - theta_o[keep]
@@ -299,6 +331,11 @@ def _summary(args, states, setpoints, lags, rtf, bag):
     gaps = int(np.count_nonzero(period > 2.0 * np.median(period)))
     print(f'  joint_states {source:<10s} {t_js.size} at {1.0 / np.median(period):.0f} Hz, '
           f'{gaps} gap{"s" if gaps != 1 else ""} over {np.ptp(t_js):.1f} s')
+    short = t_js[-1] - t_sp[-1]
+    if abs(short) > 0.1:
+        first, other = ['setpoint', 'joint_states'][::1 if short > 0 else -1]
+        print(f'  note                    {first} ends {abs(short):.1f} s before {other} '
+              f'{source}; the figures stop there')
     print(f'  tracking error          RMS {np.sqrt(np.mean(err ** 2)):.3e} rad, '
           f'max {np.max(np.abs(err)):.3e} rad (sine {args.amplitude:g} rad, '
           f'{args.frequency:g} Hz)')
@@ -308,8 +345,14 @@ def _summary(args, states, setpoints, lags, rtf, bag):
               f'across the gear {whole.gear_lag_deg:.3f} deg')
     if tail is not None:
         print(f'  phase lag (last {DEFAULT_WINDOW_PERIODS:g} per.) {tail.phase_lag_deg:.2f} deg')
-    if lags:
-        print(f'  analyzer phase lag      {lags[-1]:.2f} deg (analysis/phase_lag)')
+    if windows:
+        # The analyzer's last figure, and the bag fitted over that same window: on a busy
+        # machine the recorder trails by seconds and its window ends well before the bag.
+        lag, start_s, end_s, same = _analyzer_window(windows[-1], rec)
+        print(f'  analyzer phase lag      {lag:.2f} deg over {start_s:.2f}-{end_s:.2f} s '
+              '(its last window; analysis/phase_lag)')
+        if same is not None:
+            print(f'  the bag, that window    {same:.2f} deg')
     if rtf:
         print(f'  real-time factor        {rtf[-1][0]:.3f} (overruns {rtf[-1][1]})')
     if bag is not None:

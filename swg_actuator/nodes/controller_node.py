@@ -47,7 +47,7 @@ from swg_actuator.nodes.loop_thread import LoopThread
 from swg_actuator.nodes.polling import PolledSubscription
 from swg_actuator.nodes.raw_message import joint_state_message, JointStateLayout, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.nodes.runtime import run_node
+from swg_actuator.nodes.runtime import run_node, wait_acknowledged
 from swg_actuator.stamps import ns_to_stamp_parts
 
 __all__ = ['ControllerNode', 'command_message', 'main']
@@ -117,9 +117,10 @@ class ControllerNode(Node):
             self._loop.start()
 
     def stop(self):
-        """Stop the control thread (call before destroying the node)."""
+        """Stop the control thread, let reliable readers acknowledge the last commands."""
         if self._loop is not None:
             self._loop.stop()
+        wait_acknowledged(self.cmd_pub)
 
     # -- parameters ---------------------------------------------------------------------
     def _load_gains(self):
@@ -243,7 +244,7 @@ class ControllerNode(Node):
 
 def main(args=None):
     """Run controller_node until SIGINT/SIGTERM or shutdown; return the exit code."""
-    return run_node(ControllerNode, 'controller_node', args)
+    return run_node(ControllerNode, 'controller_node', args, own_signals=True)
 
 
 if __name__ == '__main__':

@@ -42,7 +42,7 @@ from swg_actuator.nodes.loop_thread import LoopThread
 from swg_actuator.nodes.polling import PolledSubscription
 from swg_actuator.nodes.raw_message import joint_state_message, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.nodes.runtime import run_node
+from swg_actuator.nodes.runtime import run_node, wait_acknowledged
 
 __all__ = ['SetpointNode', 'main', 'setpoint_message']
 
@@ -98,9 +98,10 @@ class SetpointNode(Node):
         self._loop.start()
 
     def stop(self):
-        """Stop the publishing thread (call before destroying the node)."""
+        """Stop the publishing thread, let reliable readers acknowledge the last setpoints."""
         if self._loop is not None:
             self._loop.stop()
+        wait_acknowledged(self.pub)
 
     def _apply(self, changes):
         self.signal = setpoint_vector(self.params.subset(SETPOINT_SCHEMA))
@@ -172,7 +173,7 @@ def _clock_ns(data: bytes) -> int:
 
 def main(args=None):
     """Run setpoint_node until SIGINT/SIGTERM or shutdown; return the exit code."""
-    return run_node(SetpointNode, 'setpoint_node', args)
+    return run_node(SetpointNode, 'setpoint_node', args, own_signals=True)
 
 
 if __name__ == '__main__':
