@@ -1,5 +1,7 @@
 """setpoint_node as a real process: waveforms from the core, on the (simulated) node clock."""
 
+import re
+import signal
 import time
 
 import pytest
@@ -93,3 +95,49 @@ def test_under_a_1khz_sim_clock_every_period_gets_its_setpoint(probe, tmp_path):
     span = [s for s in got if start <= s <= end]
     assert span == list(range(span[0], end + 1, 1_000_000))   # every ms, in order, no gap
     assert span[0] <= start + 50_000_000
+
+
+def test_sigint_waits_until_a_stalled_recorder_has_the_last_setpoints(probe, tmp_path):
+    """At SIGINT setpoint_node stays until its reliable readers acknowledged the tail.
+
+    A writer that leaves takes with it what a reader has not received yet: a demo's
+    bag lacked setpoint's last 2.7 s while sim_node's states, which waited, were
+    whole.  Here the recorder (analyzer_node) is stopped (SIGSTOP) across the SIGINT:
+    setpoint_node must still run when it resumes, and the bag must end with the last
+    setpoint published.  Before the fix setpoint_node exited at once.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import get_typestore, Stores
+    bag = tmp_path / 'bag'
+    rec = NodeProcess('analyzer_node', ['-r', '__ns:=/tail', '-p', f'bag_path:={bag}',
+                                        '-p', 'topics:=[setpoint]'], log_dir=tmp_path)
+    sp = NodeProcess('setpoint_node', ['-r', '__ns:=/tail'], log_dir=tmp_path)
+    recorded = probe.collect(DiagnosticArray, '/diagnostics', lambda m: [
+        int(v.value) for st in m.status if st.name == 'analyzer_node: recorder'
+        for v in st.values if v.key == 'recorded /tail/setpoint'])
+    try:
+        probe.spin_until(lambda: any(r and r[0] > 100 for r in recorded), 60.0,
+                         'setpoints in the bag')
+        rec.proc.send_signal(signal.SIGSTOP)
+        time.sleep(0.3)
+        sp.proc.send_signal(signal.SIGINT)
+        time.sleep(1.0)
+        waited = sp.alive()
+        rec.proc.send_signal(signal.SIGCONT)
+        assert sp.stop(timeout=10.0) == 0, sp.log()
+    finally:
+        rec.proc.send_signal(signal.SIGCONT)
+        sp.stop()
+        rec.stop(timeout=20.0)
+    assert waited, f'setpoint_node left before its reader acknowledged:\n{sp.log()}'
+    m = re.search(r'published (\d+) setpoints, the last stamped (\d+)\.(\d{9})$', sp.log(),
+                  re.MULTILINE)
+    assert m, sp.log()
+    last_ns = int(m.group(2)) * 10**9 + int(m.group(3))
+    typestore = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(bag) as reader:
+        conns = [c for c in reader.connections if c.topic == '/tail/setpoint']
+        stamps = [typestore.deserialize_cdr(raw, c.msgtype).header.stamp
+                  for c, _, raw in reader.messages(connections=conns)]
+    assert max(s.sec * 10**9 + s.nanosec for s in stamps) == last_ns, rec.log()

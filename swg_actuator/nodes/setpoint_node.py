@@ -32,7 +32,7 @@ from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 
-from swg_actuator.stamps import ns_to_stamp_parts, stamp_parts_to_ns
+from swg_actuator.stamps import ns_to_stamp_parts, ns_to_text, stamp_parts_to_ns
 from swg_actuator.control.parameters import SETPOINT_SCHEMA, setpoint_vector
 from swg_actuator.control.signals import signal_value
 from swg_actuator.nodes import diagnostics as diag
@@ -42,7 +42,7 @@ from swg_actuator.nodes.loop_thread import LoopThread
 from swg_actuator.nodes.polling import PolledSubscription
 from swg_actuator.nodes.raw_message import joint_state_message, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.nodes.runtime import run_node, wait_acknowledged
+from swg_actuator.nodes.runtime import ACK_TIMEOUT_S, run_node, wait_acknowledged
 
 __all__ = ['SetpointNode', 'main', 'setpoint_message']
 
@@ -66,6 +66,7 @@ class SetpointNode(Node):
         self.sim_time = self.get_parameter('use_sim_time').value
         self.t0_ns = None
         self.count = 0
+        self.last_ns = 0          # stamp of the newest setpoint published
         self.raw = setpoint_message(v['output_joint'])
         # Reliable and 1000 deep (1 s at 1 kHz): a reliable writer drops what a stalled
         # reader (a recorder on a loaded machine) has not acknowledged once it leaves the
@@ -101,7 +102,12 @@ class SetpointNode(Node):
         """Stop the publishing thread, let reliable readers acknowledge the last setpoints."""
         if self._loop is not None:
             self._loop.stop()
-        wait_acknowledged(self.pub)
+        acked = wait_acknowledged(self.pub)
+        print(f'setpoint_node: published {self.count} setpoints, the last stamped '
+              f'{ns_to_text(self.last_ns)}'
+              + ('' if acked else f' (not all acknowledged by the readers within '
+                                  f'{ACK_TIMEOUT_S:g} s: the newest may be lost to them)'),
+              flush=True)
 
     def _apply(self, changes):
         self.signal = setpoint_vector(self.params.subset(SETPOINT_SCHEMA))
@@ -151,6 +157,7 @@ class SetpointNode(Node):
         sec, nsec = ns_to_stamp_parts(ns)
         self.pub.publish(self.raw.pack(sec, nsec, ref, ref_vel))
         self.count += 1
+        self.last_ns = ns
 
     def _publish_diag(self):
         v = self.params.values
