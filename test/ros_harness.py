@@ -65,7 +65,9 @@ def unless_frozen(run, tmp_path):
     compares lands tens of periods late.  A bare witness process tells such a freeze
     from a fault of the loop (it stalls too).  An assertion that fails in a frozen
     run counts as that freeze, and so does a :class:`Starved` one; the test fails if
-    both runs froze or starved.
+    both runs failed so.  A run that passes is a pass, frozen or not (a pass used to
+    be run again after a freeze: two freezes of 64 and 92 ms failed a clean-clone CI
+    run whose runs may both have passed).
     """
     froze = []
     for attempt in range(2):
@@ -77,13 +79,12 @@ def unless_frozen(run, tmp_path):
                 result = run(run_dir)
             except AssertionError as exc:
                 failure = exc
+        if failure is None:
+            return result              # a freeze excuses a failure; a pass is a pass
         worst = witness.worst_ms()
         if worst < FROZEN_MS and not isinstance(failure, Starved):
-            if failure is not None:
-                raise failure
-            return result
-        froze.append(f'a bare process stalled {worst:.1f} ms'
-                     + (f'; {failure}' if isinstance(failure, Starved) else ''))
+            raise failure
+        froze.append(f'a bare process stalled {worst:.1f} ms; {failure}')
     raise AssertionError(f'the machine froze or the node starved in both runs: {froze}')
 
 
