@@ -114,8 +114,13 @@ class NodeProcess:
         """Return True while the process runs."""
         return self.proc.poll() is None
 
-    def stop(self, sig=signal.SIGINT, timeout=8.0):
-        """Stop with ``sig`` (SIGKILL after ``timeout``); return the exit code."""
+    def stop(self, sig=signal.SIGINT, timeout=15.0):
+        """Stop with ``sig`` (SIGKILL after ``timeout``); return the exit code.
+
+        15 s: a node waits up to ACK_TIMEOUT_S (4 s) for its readers' acknowledgements
+        at SIGINT, and its teardown took seconds more at load 5 (setpoint_node was
+        killed after 8 s in a clean-clone run with three busy processes beside it).
+        """
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
             try:
@@ -156,6 +161,30 @@ class Probe:
             if time.monotonic() > deadline:
                 raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
             self.executor.spin_once(timeout_sec=0.02)
+
+    def spin_until_found(self, seq, cond, timeout, what='an entry'):
+        """Spin until an entry of the growing list ``seq`` meets ``cond``; return it.
+
+        Each check looks only at the entries added since the last one: a predicate that
+        scans a 1 kHz stream's whole list after every callback costs the probe more per
+        message the longer a test runs (60 000 states: 12 ms per check on a busy 2-core
+        machine, measured on 2026-12-22), so that the probe falls ever further behind the
+        stream it waits on.
+        """
+        pos = 0
+        found = []
+
+        def seen():
+            nonlocal pos
+            while pos < len(seq):
+                entry = seq[pos]
+                pos += 1
+                if cond(entry):
+                    found.append(entry)
+                    return True
+            return False
+        self.spin_until(seen, timeout, what)
+        return found[0]
 
     def spin_for(self, duration):
         """Spin for ``duration`` s (used only to collect data over a span, never to wait)."""

@@ -172,7 +172,7 @@ def test_backlash_change_and_controller_loss(probe, tmp_path):
     sim, ctrl = _start_realtime(probe, tmp_path, sine, timeout)
     ctrl2 = None
     try:
-        probe.spin_until(lambda: any(abs(s[2]) > 0.02 for s in states), 30.0, 'tracking')
+        probe.spin_until_found(states, lambda s: abs(s[2]) > 0.02, 30.0, 'tracking')
         n = len(defl)
         probe.spin_until(lambda: len(defl) > n + 500, 10.0, '0.5 s of deflection')
         before = np.ptp([d[1] for d in defl[n:]])
@@ -190,22 +190,27 @@ def test_backlash_change_and_controller_loss(probe, tmp_path):
         # only comes later.  Unapplied, the range would stay near ``before``.
         grown = 0.5 * (NEW_GAP - GEAR_SCHEMA['gear.backlash'].default)
 
-        def after():
-            return np.ptp([d[1] for d in defl if d[0] > set_ns + 100_000_000] or [0.0])
-        probe.spin_until(lambda: after() > before + grown, 15.0,
-                         f'the deflection range to grow by {grown:.4f} rad from {before:.4f}')
+        span = [np.inf, -np.inf]     # the range after the change, over new entries only
+
+        def widened(d):
+            if d[0] > set_ns + 100_000_000:
+                span[:] = min(span[0], d[1]), max(span[1], d[1])
+            return span[1] - span[0] > before + grown
+        probe.spin_until_found(defl, widened, 15.0, f'the deflection range to grow by '
+                               f'{grown:.4f} rad from {before:.4f}')
 
         kill_ns = time.time_ns()
         ctrl.stop(sig=9)
         # Generous waits: the probe may run seconds behind a loaded machine's stream; the
         # bounds are on the stamps (below), not on when the probe hears of them.
-        probe.spin_until(lambda: any(s[0] > kill_ns and s[5] == 0.0 for s in states), 30.0,
-                         'zero motor torque after the controller died')
-        zero_ns = next(s[0] for s in states if s[0] > kill_ns and s[5] == 0.0)
-        probe.spin_until(lambda: any(t > kill_ns and lv == 1 for t, lv in
-                                     _diag_levels(diags, 'sim_node: command')), 30.0, 'WARN')
-        warn_ns = next(t for t, lv in _diag_levels(diags, 'sim_node: command')
-                       if t > kill_ns and lv == 1)
+        # Each wait looks at new entries only (Probe.spin_until_found): rescanning every
+        # state after each callback left the probe tens of seconds behind the stream.
+        zero_ns = probe.spin_until_found(states, lambda s: s[0] > kill_ns and s[5] == 0.0,
+                                         30.0, 'zero motor torque after the controller died')[0]
+        warned = probe.spin_until_found(
+            diags, lambda m: any(t > kill_ns and lv == 1 for t, lv in
+                                 _diag_levels([m], 'sim_node: command')), 30.0, 'WARN')
+        warn_ns = stamp_ns(warned.header.stamp)
         assert (zero_ns - kill_ns) * 1e-9 <= 2 * timeout
         assert (warn_ns - kill_ns) * 1e-9 <= 2 * timeout
         assert sim.alive()
@@ -213,11 +218,11 @@ def test_backlash_change_and_controller_loss(probe, tmp_path):
         back_ns = time.time_ns()
         ctrl2 = NodeProcess('controller_node', ['-p', 'setpoint_source:=internal']
                             + _setpoint_args(sine), log_dir=tmp_path, name='controller2')
-        probe.spin_until(lambda: any(s[0] > back_ns and s[5] != 0.0 for s in states), 30.0,
-                         'motor torque from the new controller')
-        probe.spin_until(lambda: any(t > back_ns and lv == 0 for t, lv in
-                                     _diag_levels(diags, 'sim_node: command')), 10.0,
-                         'diagnostics OK again')
+        probe.spin_until_found(states, lambda s: s[0] > back_ns and s[5] != 0.0, 30.0,
+                               'motor torque from the new controller')
+        probe.spin_until_found(diags, lambda m: any(t > back_ns and lv == 0 for t, lv in
+                                                    _diag_levels([m], 'sim_node: command')),
+                               10.0, 'diagnostics OK again')
     finally:
         if ctrl2 is not None:
             ctrl2.stop()
