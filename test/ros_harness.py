@@ -52,8 +52,8 @@ class Starved(AssertionError):
     """An assertion failed in a run whose node under test said it lost the CPU.
 
     Raised by a ``run`` given to :func:`unless_frozen`, with the node's own figure
-    (e.g. sim_node's ``max_lateness_ms``) in the message: a process starved of the
-    CPU while the rest of the machine ran, which a bare witness does not see.
+    (e.g. sim_node's ``command_delivery_max_ms``) in the message: a process starved
+    of the CPU while the rest of the machine ran, which a bare witness does not see.
     """
 
 
@@ -65,9 +65,7 @@ def unless_frozen(run, tmp_path):
     compares lands tens of periods late.  A bare witness process tells such a freeze
     from a fault of the loop (it stalls too).  An assertion that fails in a frozen
     run counts as that freeze, and so does a :class:`Starved` one; the test fails if
-    both runs failed so.  A run that passes is a pass, frozen or not (a pass used to
-    be run again after a freeze: two freezes of 64 and 92 ms failed a clean-clone CI
-    run whose runs may both have passed).
+    both runs failed so.  A run that passes is a pass, frozen or not.
     """
     froze = []
     for attempt in range(2):

@@ -129,7 +129,7 @@ class SimLoop:
         due = self._by_arrival(taken) if by_arrival and steps > 1 else []
         for msg, info in (taken if not due else ()):
             self.on_command(msg, info)
-        while due and due[0][0] <= self.k:
+        while due and due[0][0] <= self.k:   # those in hand now: before the timeout check
             self.on_command(*due.pop(0)[1:])
         self.supervise()
         if steps:
@@ -244,7 +244,8 @@ class SimLoop:
         sent = info.get('source_timestamp', 0)
         if sent:
             # the middleware's own stamps: what the machine added to the command, not
-            # how long its sender took from stamping it to sending it
+            # how long its sender took from stamping it to sending it (from another
+            # host the two clocks' offset is in it too)
             self.delivery_max_ns = max(self.delivery_max_ns, info['received_timestamp'] - sent)
         if self.watch.accepted(time.monotonic_ns()):
             self.log('info', 'commands received: control resumed')

@@ -32,15 +32,20 @@ __all__ = ['make_executor', 'spin', 'run_node', 'usage', 'wait_acknowledged', 'A
 ACK_TIMEOUT_S = 4.0
 
 
-def wait_acknowledged(publisher, timeout=ACK_TIMEOUT_S) -> bool:
-    """Wait until every reliable reader acknowledged what ``publisher`` sent; True if so.
+def wait_acknowledged(publisher, timeout=ACK_TIMEOUT_S) -> str:
+    """Wait until every reliable reader acknowledged what ``publisher`` sent.
+
+    Returns '' when they did, else the note for the node's exit line.
 
     For a node's stop(), with the context still valid (``run_node(own_signals=True)``):
     a writer that leaves takes with it what a reader has not received yet, e.g. a
     recorder waiting for the repair of a lost datagram (seen in the demo's bags:
     setpoint's last 2.7 s missing while sim_node's states, which waited, were whole).
     """
-    return publisher.wait_for_all_acked(Duration(seconds=timeout))
+    if publisher.wait_for_all_acked(Duration(seconds=timeout)):
+        return ''
+    return (f' (not all acknowledged by the readers within {timeout:g} s: the newest may '
+            'be lost to them)')
 
 
 RCLError = _rclpy.RCLError

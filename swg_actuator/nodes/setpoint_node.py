@@ -42,7 +42,7 @@ from swg_actuator.nodes.loop_thread import LoopThread
 from swg_actuator.nodes.polling import PolledSubscription
 from swg_actuator.nodes.raw_message import joint_state_message, RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.nodes.runtime import ACK_TIMEOUT_S, run_node, wait_acknowledged
+from swg_actuator.nodes.runtime import run_node, wait_acknowledged
 
 __all__ = ['SetpointNode', 'main', 'setpoint_message']
 
@@ -102,11 +102,10 @@ class SetpointNode(Node):
         """Stop the publishing thread, let reliable readers acknowledge the last setpoints."""
         if self._loop is not None:
             self._loop.stop()
-        acked = wait_acknowledged(self.pub)
+        unacked = wait_acknowledged(self.pub)
         print(f'setpoint_node: published {self.count} setpoints, the last stamped '
               f'{ns_to_text(self.last_ns)}'
-              + ('' if acked else f' (not all acknowledged by the readers within '
-                                  f'{ACK_TIMEOUT_S:g} s: the newest may be lost to them)'),
+              + unacked,
               flush=True)
 
     def _apply(self, changes):

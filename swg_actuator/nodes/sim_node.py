@@ -39,7 +39,7 @@ from swg_actuator.nodes.node_parameters import (check_sim_runtime, joint_schemas
 from swg_actuator.nodes.loop_thread import LoopThread
 from swg_actuator.nodes.raw_message import RawMessage
 from swg_actuator.nodes.ros_params import SchemaParameters
-from swg_actuator.nodes.runtime import ACK_TIMEOUT_S, run_node, wait_acknowledged
+from swg_actuator.nodes.runtime import run_node, wait_acknowledged
 from swg_actuator.nodes.sim_plants import COMMAND_QOS, GearPlant, RobotPlant
 from swg_actuator.schema import ParameterError, Schema
 from swg_actuator.stamps import ns_to_text
@@ -151,12 +151,11 @@ class SimNode(Node):
         if self._thread is not None:
             self._thread.stop()
         # Reliable readers (a recorder) may still be catching up: give them the tail.
-        acked = wait_acknowledged(self.plant.state_pub)
+        unacked = wait_acknowledged(self.plant.state_pub)
         loop = self.loop
         print(f'sim_node: published {loop.published} joint_states, stamps '
               f'{ns_to_text(loop.clock.state_ns(0))}..{ns_to_text(loop.clock.state_ns(loop.k))}'
-              + ('' if acked else f' (not all acknowledged by the readers within '
-                                  f'{ACK_TIMEOUT_S:g} s: the newest may be lost to them)'),
+              + unacked,
               flush=True)
 
     def _log(self, level, text):
