@@ -145,6 +145,7 @@ class Probe:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._subs = []
+        self._lists = {}              # id(list) -> the subscription that fills it
 
     def close(self):
         """Destroy the node and shut the context down."""
@@ -203,13 +204,34 @@ class Probe:
             f = extract or (lambda m: m)
             callback = (lambda m: out.append(f(m)))
         self._subs.append(self.node.create_subscription(msg_type, topic, callback, qos))
+        self._lists[id(out)] = self._subs[-1]
         return out
+
+    def drop(self, collected):
+        """Destroy the subscription that fills the list ``collected`` (from :meth:`collect`).
+
+        A probe that takes a 1 kHz stream it no longer needs has that much less time for
+        the ones it still waits on.
+        """
+        sub = self._lists.pop(id(collected))
+        self._subs.remove(sub)
+        self.node.destroy_subscription(sub)
+
+    def matched(self, topic):
+        """Return how many publishers this probe's subscription of ``topic`` is matched to.
+
+        Matched in the middleware, not just seen in the graph: from then on it receives
+        what they publish (volatile publishers drop what they sent before).
+        """
+        return sum(sub.get_publisher_count() for sub in self._subs
+                   if sub.topic_name == topic)
 
     def drop_subscriptions(self):
         """Destroy every subscription made by :meth:`collect`."""
         for sub in self._subs:
             self.node.destroy_subscription(sub)
         self._subs = []
+        self._lists = {}
 
     def wait_publishers(self, topic, n=1, timeout=20.0):
         """Wait until ``topic`` has at least ``n`` publishers."""
