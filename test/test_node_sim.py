@@ -298,7 +298,12 @@ def test_stalls_resynchronise_the_stamps_to_the_clock(probe, tmp_path):
             node.proc.send_signal(signal.SIGSTOP)
             time.sleep(0.3)
             node.proc.send_signal(signal.SIGCONT)
-            probe.spin_for(0.4)
+            # The next stall only once this one is over: 0.1 s of states stamped after it.
+            # A fixed 0.4 s can run two stalls into one when the resumed node is not
+            # scheduled in time (a loaded clean-clone suite once saw 4 slips for 5).
+            resumed_ns = time.time_ns()
+            probe.spin_until_found(states, lambda s: s[0] > resumed_ns + 100_000_000, 20.0,
+                                   'states after the stall')
         n = len(states)
         probe.spin_until(lambda: len(states) > n + 1000, 10.0, '1 s after the stalls')
     finally:
