@@ -57,18 +57,18 @@ class Starved(AssertionError):
     """
 
 
-def unless_frozen(run, tmp_path):
-    """Return ``run(run_dir)``; run it once more if the whole machine froze meanwhile.
+def unless_frozen(run, tmp_path, attempts=2):
+    """Return ``run(run_dir)``; run it again (``attempts`` in all) if the machine froze.
 
     The test machine freezes for up to 196 ms every 120 s (swg_actuator.loop.witness):
     sim_node then catches up, or slips beyond max_catch_up, and what a real-time run
     compares lands tens of periods late.  A bare witness process tells such a freeze
     from a fault of the loop (it stalls too).  An assertion that fails in a frozen
     run counts as that freeze, and so does a :class:`Starved` one; the test fails if
-    both runs failed so.  A run that passes is a pass, frozen or not.
+    every run failed so.  A run that passes is a pass, frozen or not.
     """
     froze = []
-    for attempt in range(2):
+    for attempt in range(attempts):
         run_dir = tmp_path / f'run{attempt}'
         run_dir.mkdir()
         result = failure = None
@@ -83,7 +83,8 @@ def unless_frozen(run, tmp_path):
         if worst < FROZEN_MS and not isinstance(failure, Starved):
             raise failure
         froze.append(f'a bare process stalled {worst:.1f} ms; {failure}')
-    raise AssertionError(f'the machine froze or the node starved in both runs: {froze}')
+    raise AssertionError(f'the machine froze or the node starved in all {attempts} runs: '
+                         f'{froze}')
 
 
 def stamp_ns(stamp):

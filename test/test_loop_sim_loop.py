@@ -205,6 +205,24 @@ def test_a_late_wake_up_applies_each_command_from_the_period_it_arrived_in(monke
     assert held[4:] == [4.0, 4.0, 5.0]
 
 
+def test_a_wake_up_late_by_less_than_a_period_holds_a_later_command_for_the_next(
+        monkeypatch):
+    # lead 0.3 ms: the loop takes the commands for step 0 → 1 at 0.7 ms and wakes at
+    # 1.2 ms, one step owed.  The command that arrived at 0.9 ms came after that take,
+    # when on time it would have acted from 1 → 2; applying it over 0 → 1, as before,
+    # gave [2.0]: a command acting over a period whose state was due before it came.
+    loop, fake = _timed_loop(monkeypatch, lead_ns=300_000, late_ns=500_000)
+    plant = loop.plant
+    held = []
+    plant.step = lambda dt, load: held.append(plant.held)
+    plant.commands.queue = [Arrived(0, 1.0, 500_000 + WALL_OFFSET),
+                            Arrived(0, 2.0, 900_000 + WALL_OFFSET)]
+    loop.realtime_once()
+    assert loop.k == 1 and loop.clock.overruns == 0
+    assert held == [1.0]
+    assert plant.held == 2.0                        # it acts from the next period on
+
+
 def test_a_lead_of_a_whole_period_is_refused_naming_the_period():
     values = dict(SIM_NODE_SCHEMA.defaults(), rate=2000.0)
     check_sim_runtime(dict(values, publish_lead=4.9e-4))

@@ -209,7 +209,9 @@ def _realtime_run(probe, tmp_path, check):
                 raise Starved(f'{exc} (a command took {delivery_ms:.1f} ms to reach '
                               'sim_node)') from exc
             raise
-    return unless_frozen(run, tmp_path)
+    # Three runs: in a clean-clone run on an otherwise idle machine both of two runs
+    # had a command delivered late (94.7 and 15.5 ms; measured on 2026-12-23).
+    return unless_frozen(run, tmp_path, attempts=3)
 
 
 def test_realtime_trajectory_with_default_threshold(probe, tmp_path):

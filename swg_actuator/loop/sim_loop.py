@@ -118,15 +118,17 @@ class SimLoop:
     def catch_up(self, target: int, hold: bool = False, by_arrival: bool = False) -> None:
         """Take the commands, then integrate every period up to step ``target``.
 
-        ``by_arrival`` (real time): a burst (a late wake-up) applies each command from
-        the step the loop would have applied it to had it woken on time, by its
-        arrival (the middleware's receive stamp), not the newest one over periods
-        before it came.  Otherwise (an external clock) the newest acts over the burst.
+        ``by_arrival`` (real time): a late wake-up applies each command from the step
+        the loop would have applied it to had it woken on time, by its arrival (the
+        middleware's receive stamp), not the newest one over periods before it came;
+        one step late by less than a period included, so that no command acts over a
+        period whose state was due before it arrived.  Otherwise (an external clock)
+        the newest acts over the burst.
         ``hold``: publish the newest state at its deadline, not when it is integrated.
         """
         taken = self.plant.commands.take_all()
         steps = self.clock.owed(target, time.monotonic_ns())   # beyond the bound: a slip
-        due = self._by_arrival(taken) if by_arrival and steps > 1 else []
+        due = self._by_arrival(taken) if by_arrival and steps else []
         for msg, info in (taken if not due else ()):
             self.on_command(msg, info)
         while due and due[0][0] <= self.k:   # those in hand now: before the timeout check
