@@ -162,8 +162,10 @@ class Probe:
                 raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
             self.executor.spin_once(timeout_sec=0.02)
 
-    def spin_until_found(self, seq, cond, timeout, what='an entry'):
-        """Spin until an entry of the growing list ``seq`` meets ``cond``; return it.
+    def spin_until_found(self, seq, cond, timeout, what='an entry', start=0):
+        """Spin until an entry of the growing list ``seq`` from ``start`` on meets ``cond``.
+
+        Returns that entry.
 
         Each check looks only at the entries added since the last one: a predicate that
         scans a 1 kHz stream's whole list after every callback costs the probe more per
@@ -171,7 +173,7 @@ class Probe:
         machine, measured on 2026-12-22), so that the probe falls ever further behind the
         stream it waits on.
         """
-        pos = 0
+        pos = start
         found = []
 
         def seen():

@@ -1,6 +1,5 @@
 """sim_node as a real process: rate, parameters, inputs, reset, params file, clocks."""
 
-import itertools
 import signal
 import time
 
@@ -183,12 +182,10 @@ def test_open_loop_torque_then_reset(probe, sim):
     res = probe.call(client.call_async(Trigger.Request()))
     assert res.success, res.message
     # Back at the initial state, and with no command (timed out) it stays there exactly.
-    # New entries only (spin_until_found looks at each once, in order; ``seen`` counts
-    # them): rescanning the 1 kHz list after each callback fell behind at load 5,
-    # where a clean-clone run timed out after 5 s.
-    seen = itertools.count()
-    probe.spin_until_found(states, lambda s: next(seen) >= n and s[2] == (0.0, 0.0)
-                           and s[3] == (0.0, 0.0), 30.0, 'the initial state after reset')
+    # New entries only (spin_until_found): rescanning the 1 kHz list after each callback
+    # fell behind at load 4-5, where a clean-clone run timed out after 5 s.
+    probe.spin_until_found(states, lambda s: s[2] == (0.0, 0.0) and s[3] == (0.0, 0.0),
+                           30.0, 'the initial state after reset', start=n)
     assert sim.alive()
 
 
@@ -198,7 +195,7 @@ def test_command_timeout_warns(probe, sim):
     def warned():
         return any(st.name == 'sim_node: command' and level_of(st) == 1
                    and 'torque 0' in st.message for arr in diags for st in arr.status)
-    # 30 s: the WARN comes 0.1 s after the start; at load 5 a clean-clone run waited 5 s.
+    # 30 s: the WARN comes 0.1 s after the start; at load 4-5 a clean-clone run waited 5 s.
     probe.spin_until(warned, 30.0, 'command WARN without commands')
 
 
