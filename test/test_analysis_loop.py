@@ -46,6 +46,13 @@ def test_sine_figures_match_the_synthetic_lag_gain_and_gear_lag():
     assert r.gear_lag_deg == pytest.approx(gear_lag, abs=1e-9)
     assert r.thd_output == pytest.approx(0.0, abs=1e-9)
     assert r.periods == math.floor(T[-1] * F) and r.t_end == T[-1]
+    # the window's samples, counted: whole periods back from the last common sample
+    inside = np.count_nonzero(T >= T[-1] - r.periods / F)
+    assert r.reference_samples == r.output_samples == inside
+    half = sine_figures(T, sp, T[::2], out[::2], F)       # ends at the sparse stream's end
+    start = T[::2][-1] - half.periods / F
+    assert (half.reference_samples, half.output_samples) == (
+        np.count_nonzero((T >= start) & (T <= T[::2][-1])), np.count_nonzero(T[::2] >= start))
 
 
 def test_sine_figures_thd_of_a_third_harmonic():

@@ -152,6 +152,8 @@ def test_live_loop_recorded_without_loss(tmp_path):
     # same samples, same fit: they agree to the status's 6 digits (the bar is 0.2°)
     assert abs(window.phase_lag_deg - online_lag) <= 0.01, (window, online)
     assert window.periods == float(online['periods']), (window, online)
+    assert (window.reference_samples, window.output_samples) == (
+        int(online['reference_samples']), int(online['output_samples'])), (window, online)
     assert 1.0 < online_lag < 10.0               # deg: the nominal gear at 1 Hz lags ~3.3°
     # and the whole bag through the offline tool
     assert analyze_bag([str(bag), '--json', str(tmp_path / 'lag.json')]) == 0

@@ -135,7 +135,8 @@ def sine_figures(t_sp, sp, t_js, theta_o, frequency, theta_m=None, torque=None, 
         amplitude_ratio_db=amplitude_ratio_db(f_ref, f_out), gear_lag_deg=gear_lag,
         thd_output=f_out.thd, thd_torque=thd_tq, flattening_torque=flat_tq,
         reference_amplitude=f_ref.amplitude, output_amplitude=f_out.amplitude,
-        periods=float(n_per), t_start=float(t0), t_end=float(t1))
+        periods=float(n_per), t_start=float(t0), t_end=float(t1),
+        reference_samples=int(np.count_nonzero(s_sp)), output_samples=int(np.count_nonzero(s_js)))
 
 
 def window_cut(sp_ns, js_ns, start_ns, end_ns, frequency):

@@ -155,6 +155,10 @@ class SineResponse(_AsDict):
         Number of excitation periods in the window.
     t_start, t_end : float
         Window (s, stamp time base).
+    reference_samples, output_samples : int
+        Setpoint and joint_states samples inside the window: two fits over one window
+        agree to rounding only when these agree too (a recorder may hold samples that
+        reached it after an online analysis ran).
     """
 
     frequency_hz: float
@@ -169,6 +173,8 @@ class SineResponse(_AsDict):
     periods: float
     t_start: float
     t_end: float
+    reference_samples: int = 0
+    output_samples: int = 0
 
 
 @dataclass(frozen=True)

@@ -191,7 +191,9 @@ def main(argv=None):
             elif st.name == 'analyzer_node: analysis' and 'window_end_stamp' in kv:
                 # the figure analysis/phase_lag carried, with the window it came from
                 windows.append((float(kv['phase_lag_deg']), text_to_ns(kv['window_start_stamp']),
-                                text_to_ns(kv['window_end_stamp']), float(kv['frequency_hz'])))
+                                text_to_ns(kv['window_end_stamp']), float(kv['frequency_hz']),
+                                (int(kv.get('reference_samples', -1)),
+                                 int(kv.get('output_samples', -1)))))
     probe.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 50)
 
     logs = {n: open(log_dir / f'{bag.name}_{n}.log', 'w') for n in names}
@@ -285,18 +287,33 @@ def _records(states, setpoints, bag):
 
 
 def _analyzer_window(window, rec):
-    """Fit the bag over the analyzer's last window: (lag deg, start s, end s, bag's lag deg).
+    """Fit the bag over the analyzer's last window.
 
-    Start and end count from the first joint_states (as the record's length does).
+    Returns (lag deg, start s, end s, the bag's fit or None, the analyzer's sample
+    counts).  Start and end count from the first joint_states (as the record's length
+    does).
     """
     from swg_actuator.analysis.loop import sine_figures, window_cut
-    lag, lo, hi, f = window
+    lag, lo, hi, f, counts = window
     _, sp_ns, sp, js_ns, _, theta_o = rec
     sp_in, js_in = window_cut(sp_ns, js_ns, lo, hi, f)
     same = sine_figures((sp_ns[sp_in] - lo) * 1e-9, sp[sp_in], (js_ns[js_in] - lo) * 1e-9,
                         theta_o[js_in], f)
-    return lag, (lo - js_ns[0]) * 1e-9, (hi - js_ns[0]) * 1e-9, \
-        None if same is None else same.phase_lag_deg
+    return lag, (lo - js_ns[0]) * 1e-9, (hi - js_ns[0]) * 1e-9, same, counts
+
+
+def _samples_note(fit, counts):
+    """Say whether the bag's window holds the samples the analyzer fitted.
+
+    A reliable reader gets a lost sample again later: the recorder writes it, but an
+    online analysis that ran before it came did without it, so the two fits differ.
+    """
+    if fit is None or min(counts) < 0:
+        return ''
+    if (fit.reference_samples, fit.output_samples) == counts:
+        return f' (same {counts[0]} setpoint, {counts[1]} joint_states samples)'
+    return (f' (the bag holds {fit.reference_samples} setpoint, {fit.output_samples} '
+            f'joint_states samples there; the analyzer had {counts[0]}, {counts[1]})')
 
 
 def _summary(args, states, setpoints, windows, rtf, bag):
@@ -348,11 +365,12 @@ def _summary(args, states, setpoints, windows, rtf, bag):
     if windows:
         # The analyzer's last figure, and the bag fitted over that same window: on a busy
         # machine the recorder trails by seconds and its window ends well before the bag.
-        lag, start_s, end_s, same = _analyzer_window(windows[-1], rec)
+        lag, start_s, end_s, same, counts = _analyzer_window(windows[-1], rec)
         print(f'  analyzer phase lag      {lag:.2f} deg over {start_s:.2f}-{end_s:.2f} s '
               '(its last window; analysis/phase_lag)')
         if same is not None:
-            print(f'  the bag, that window    {same:.2f} deg')
+            print(f'  the bag, that window    {same.phase_lag_deg:.2f} deg'
+                  + _samples_note(same, counts))
     if rtf:
         print(f'  real-time factor        {rtf[-1][0]:.3f} (overruns {rtf[-1][1]})')
     if bag is not None:
