@@ -5,6 +5,8 @@ import re
 import subprocess
 import sys
 
+import yaml
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -35,4 +37,10 @@ def test_demo_runs_the_loop_and_prints_the_phase_lag(tmp_path):
         assert n and int(n.group(1)) >= int(n.group(3)) and int(n.group(2)) >= int(n.group(4)), out
     periods = float(online.group(3)) - float(online.group(2))
     assert 1 <= round(periods) <= 5 and abs(periods - round(periods)) < 0.011, out
-    assert (tmp_path / bag.group(1) / 'metadata.yaml').is_file(), out
+    meta = yaml.safe_load((tmp_path / bag.group(1) / 'metadata.yaml').read_text())
+    # the demo's topics (DEMO_TOPICS), not every 1 kHz loop topic
+    topics = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['rosbag2_bagfile_information']['topics_with_message_count']}
+    assert {'/joint_states', '/setpoint', '/diagnostics'} <= set(topics) and not \
+        {'/gear_torque', '/motor_torque', '/gear_deflection', '/joint_commands'} & set(topics), \
+        topics

@@ -307,6 +307,19 @@ def test_demo_respects_a_users_ros_domain_id(monkeypatch, capsys):
                           '[0, 232]'
 
 
+@pytest.mark.parametrize('topics, says', [
+    (['joint_states'], "--topics joint_states refused: the figures are fitted from "
+                       'joint_states and setpoint, which must be among them (or "all")'),
+    (['joint_states', 'setpoint', 'a,b'], "--topics 'a,b' refused: not a ROS topic name"),
+    (['joint_states', 'setpoint', '9x'], "--topics '9x' refused: not a ROS topic name"),
+])
+def test_demo_refuses_topics_its_figures_cannot_come_from(capsys, topics, says):
+    from swg_actuator.cli import demo
+    with pytest.raises(SystemExit) as exc:
+        demo.main(['--topics', *topics])
+    assert exc.value.code == 2 and says in capsys.readouterr().err
+
+
 def test_every_message_of_every_topic_of_a_recorded_loop_decodes_strictly(tmp_path):
     """A short live loop recorded by analyzer_node: rosbags decodes all of it (issue 9, item 5).
 

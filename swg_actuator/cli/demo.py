@@ -16,6 +16,7 @@ import argparse
 import importlib
 import os
 from pathlib import Path
+import re
 import signal
 import subprocess
 import sys
@@ -31,6 +32,17 @@ from swg_actuator.stamps import text_to_ns
 __all__ = ['main']
 
 NODES = ('sim_node', 'controller_node', 'setpoint_node')
+#: What the demo's bag holds (analyzer_node's ``topics``): the two streams its figures
+#: are fitted from, the nodes' /diagnostics and parameter changes, and the online lag.
+#: ``--topics all`` records every loop topic (analyzer_node's default): seven 1 kHz
+#: streams.  Measured on 2026-12-23 on a 2-core machine: with all of them the four nodes
+#: and the recorder took both cores and the bag of a 30-s run lacked 40–55 % of its
+#: joint_states (every one counted in its metadata); with these, none in 30.8 s.
+DEMO_TOPICS = ('joint_states', 'setpoint', '/diagnostics', '/parameter_events',
+               'analysis/phase_lag')
+#: Topics the summary reads back from the bag.
+NEEDED_TOPICS = ('joint_states', 'setpoint')
+_TOPIC_NAME = re.compile(r'/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*')
 
 
 def _analyzer_available():
@@ -110,7 +122,17 @@ def main(argv=None):
     ap.add_argument('--preset', default='article_nominal', choices=sorted(PRESETS),
                     help='gear preset, config/<preset>.yaml (article_nominal)')
     ap.add_argument('--no-analyzer', action='store_true', help='do not start analyzer_node')
+    ap.add_argument('--topics', nargs='+', default=list(DEMO_TOPICS), metavar='TOPIC',
+                    help='topics the bag records, or "all" for every loop topic '
+                         f'(default: {" ".join(DEMO_TOPICS)})')
     args = ap.parse_args(argv)
+    bad = [t for t in args.topics if not _TOPIC_NAME.fullmatch(t)]
+    if args.topics != ['all'] and bad:
+        ap.error(f'--topics {bad[0]!r} refused: not a ROS topic name (letters, digits, _ '
+                 'and /, not starting with a digit)')
+    if args.topics != ['all'] and not set(NEEDED_TOPICS) <= set(args.topics):
+        ap.error(f'--topics {" ".join(args.topics)} refused: the figures are fitted from '
+                 f'{" and ".join(NEEDED_TOPICS)}, which must be among them (or "all")')
 
     try:
         domain = demo_domain(os.environ, os.getpid())
@@ -148,7 +170,8 @@ def main(argv=None):
     names = list(NODES)
     if not args.no_analyzer and _analyzer_available():
         names.append('analyzer_node')
-        node_args['analyzer_node'] = ['-p', f'bag_path:={bag}']
+        node_args['analyzer_node'] = ['-p', f'bag_path:={bag}'] + (
+            [] if args.topics == ['all'] else ['-p', f'topics:=[{",".join(args.topics)}]'])
     print(f'demo: ROS_DOMAIN_ID={domain}, starting {", ".join(names)}'
           + (f' with {preset.name}' if preset else ' (schema defaults = article nominal)'),
           flush=True)
