@@ -381,8 +381,13 @@ class _Probe:
 
 
 def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
-        restart_delay=2.0, warmup=60.0, window=1.0, rate=1000.0):
-    """Run the soak (the loop at ``rate`` Hz) and return the figures as a dict."""
+        restart_delay=2.0, warmup=60.0, window=1.0, rate=1000.0, topics=None):
+    """Run the soak (the loop at ``rate`` Hz) and return the figures as a dict.
+
+    ``topics``: what both analyzers record (analyzer_node's ``topics``; None: its
+    default, every loop topic).
+    """
+    rec_args = [] if topics is None else ['-p', f'topics:=[{",".join(topics)}]']
     domain = (os.getpid() % 100) + 1
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONPATH=str(ROOT))
@@ -404,7 +409,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     long_bag = out / 'bag_long'
     procs['analyzer_long'] = _start('analyzer_node', [
         '-r', '__node:=analyzer_long', '-p', f'bag_path:={long_bag}',
-        '-p', f'max_bag_duration:={float(split_duration)}'], env, log)
+        '-p', f'max_bag_duration:={float(split_duration)}', *rec_args], env, log)
     rss = {n: [] for n in procs}
     rss['analyzer_killed'] = []
     anon = []                          # analyzer_long's anonymous memory
@@ -431,7 +436,8 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
                 bag = out / f'bag_{len(bags):03d}'
                 bags.append(bag)
                 killed = _start('analyzer_node', ['-r', '__node:=analyzer_killed',
-                                                  '-p', f'bag_path:={bag}'], env, log)
+                                                  '-p', f'bag_path:={bag}', *rec_args],
+                                env, log)
                 next_start = float('inf')
                 next_kill = now + kill_every - restart_delay
             elif now >= next_kill:
@@ -514,6 +520,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
         return [_slope_mib_per_h([x for x in samples if x[0] < half], warmup),
                 _slope_mib_per_h(samples, half)]
     return {'duration_s': duration, 'rate_hz': rate, 'kill_every_s': kill_every,
+            'topics': None if topics is None else list(topics),
             'kills': len(kills_ns),
             'window_s': window, 'kills_ns': kills_ns, 'removals_ns': removals_ns,
             'split_duration_s': split_duration, 'probe_states': len(probe.source_ns),
@@ -617,9 +624,11 @@ def silent_topics(res):
     another loop topic never got that writer's messages.
     """
     lines = []
+    chosen = res.get('topics')            # None: analyzer_node's default, all of them
+    loop = [t for t in LOOP_TOPICS if chosen is None or t in chosen or t[1:] in chosen]
     long = (res.get('bag_long') or {}).get('topic_counts') or {}
     ref = long.get('/joint_states', 0)
-    short = {t: long.get(t, 0) for t in LOOP_TOPICS if long.get(t, 0) < 0.9 * ref}
+    short = {t: long.get(t, 0) for t in loop if long.get(t, 0) < 0.9 * ref}
     if short:
         lines.append(f'analyzer_long: loop topics below 90 % of joint_states ({ref}): '
                      + ', '.join(f'{t} {n}' for t, n in short.items()))
@@ -627,7 +636,7 @@ def silent_topics(res):
     for r in res.get('bags_killed') or []:
         counts = r.get('topic_counts') or {}
         if counts.get('/joint_states'):
-            for t in LOOP_TOPICS:
+            for t in loop:
                 if not counts.get(t):
                     lacking.setdefault(t, []).append(r['bag'])
     for t, names in lacking.items():
@@ -641,6 +650,7 @@ def summary(res):
     killed = res['bags_killed']
     hung = [n for n, c in (res.get('exit_codes') or {}).items() if c == 'hung']
     lines = [f"soak {res['duration_s']:.0f} s at {res.get('rate_hz', 1000.0):g} Hz, "
+             f"recording {' '.join(res.get('topics') or ['every loop topic'])}, "
              f"{res['kills']} kills: loop deaths "
              f"{res['loop_deaths'] or 0}, hung on SIGINT {hung or 0}, tracebacks "
              f"{res['tracebacks']}"]
@@ -741,6 +751,9 @@ def main(argv=None):
                     help=f"sim_node's and setpoint_node's rate (Hz; {rate.minimum:g}-"
                          f'{rate.maximum:g}, as sim_node allows); a machine whose two cores '
                          'the 1 kHz soak saturates measures the memory at a lower rate')
+    ap.add_argument('--topics', nargs='+', default=None, metavar='TOPIC',
+                    help="what both analyzers record (default: analyzer_node's, every "
+                         'loop topic: seven 1 kHz streams each)')
     ap.add_argument('--out', default=None, help='directory for the bags')
     ap.add_argument('--json', default=None, help='write the figures here')
     args = ap.parse_args(argv)
@@ -756,7 +769,7 @@ def main(argv=None):
               file=sys.stderr)
         return 2
     res = run(args.duration, args.kill_every, args.out, args.split_duration,
-              args.restart_delay, args.warmup, args.window, args.rate)
+              args.restart_delay, args.warmup, args.window, args.rate, args.topics)
     print(json.dumps(res, indent=1))
     print(summary(res))
     if args.json:

@@ -80,6 +80,14 @@ def test_a_writer_that_stopped_and_a_node_deaf_to_sigint_are_named(tmp_path):
                         '/setpoint 340813')
     assert 'analyzer_killed: 1 bags with joint_states and no /joint_commands (first k)' in lines
     assert "hung on SIGINT ['setpoint_node']" in summary(res)
+    # recording two topics by choice (--topics): the others are not missing, the rest is
+    res['topics'] = ['joint_states', '/setpoint']
+    lines = silent_topics(res)
+    assert lines == ['analyzer_long: loop topics below 90 % of joint_states (843210): '
+                     '/setpoint 340813',
+                     'analyzer_killed: 1 bags with joint_states and no /setpoint (first k)']
+    assert 'recording joint_states /setpoint, 20 kills' in summary(res)
+    del res['topics']
     # a step of the system clock reads as a stall in source timestamps: said beside it
     res['clock_steps_ms'] = [(1234.5, 11488.0)]
     assert ('system clock steps > 1 ms against the monotonic clock: 1 (first at 1234.5 s: '
