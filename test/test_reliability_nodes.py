@@ -312,12 +312,20 @@ def test_demo_respects_a_users_ros_domain_id(monkeypatch, capsys):
                        'joint_states and setpoint, which must be among them (or "all")'),
     (['joint_states', 'setpoint', 'a,b'], "--topics 'a,b' refused: not a ROS topic name"),
     (['joint_states', 'setpoint', '9x'], "--topics '9x' refused: not a ROS topic name"),
+    (['/joint_states', 'a'], "--topics /joint_states a refused: the figures are fitted from"),
 ])
 def test_demo_refuses_topics_its_figures_cannot_come_from(capsys, topics, says):
     from swg_actuator.cli import demo
     with pytest.raises(SystemExit) as exc:
         demo.main(['--topics', *topics])
     assert exc.value.code == 2 and says in capsys.readouterr().err
+
+
+def test_demo_takes_the_loop_topics_by_their_full_names():
+    import argparse
+    from swg_actuator.cli import demo
+    # the nodes run in the root namespace: '/joint_states' is the topic 'joint_states'
+    assert demo._check_topics(argparse.ArgumentParser(), ['/joint_states', '/setpoint']) is None
 
 
 def test_every_message_of_every_topic_of_a_recorded_loop_decodes_strictly(tmp_path):

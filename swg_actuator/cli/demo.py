@@ -16,7 +16,6 @@ import argparse
 import importlib
 import os
 from pathlib import Path
-import re
 import signal
 import subprocess
 import sys
@@ -42,7 +41,22 @@ DEMO_TOPICS = ('joint_states', 'setpoint', '/diagnostics', '/parameter_events',
                'analysis/phase_lag')
 #: Topics the summary reads back from the bag.
 NEEDED_TOPICS = ('joint_states', 'setpoint')
-_TOPIC_NAME = re.compile(r'/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*')
+
+
+def _check_topics(ap, topics):
+    """Refuse (argparse error, exit 2) names rclpy does not take, or a list without the loop."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.validate_topic_name import validate_topic_name
+    for t in topics:
+        try:
+            validate_topic_name(t)
+        except InvalidTopicNameException as exc:
+            why = str(exc).splitlines()[0].replace('Invalid topic name: ', '').rstrip(':')
+            ap.error(f'--topics {t!r} refused: not a ROS topic name ({why})')
+    # the nodes run in the root namespace: '/joint_states' is 'joint_states'
+    if not set(NEEDED_TOPICS) <= {t.lstrip('/') for t in topics}:
+        ap.error(f'--topics {" ".join(topics)} refused: the figures are fitted from '
+                 f'{" and ".join(NEEDED_TOPICS)}, which must be among them (or "all")')
 
 
 def _analyzer_available():
@@ -126,13 +140,8 @@ def main(argv=None):
                     help='topics the bag records, or "all" for every loop topic '
                          f'(default: {" ".join(DEMO_TOPICS)})')
     args = ap.parse_args(argv)
-    bad = [t for t in args.topics if not _TOPIC_NAME.fullmatch(t)]
-    if args.topics != ['all'] and bad:
-        ap.error(f'--topics {bad[0]!r} refused: not a ROS topic name (letters, digits, _ '
-                 'and /, not starting with a digit)')
-    if args.topics != ['all'] and not set(NEEDED_TOPICS) <= set(args.topics):
-        ap.error(f'--topics {" ".join(args.topics)} refused: the figures are fitted from '
-                 f'{" and ".join(NEEDED_TOPICS)}, which must be among them (or "all")')
+    if args.topics != ['all']:
+        _check_topics(ap, args.topics)
 
     try:
         domain = demo_domain(os.environ, os.getpid())
