@@ -1,5 +1,6 @@
 """sim_node as a real process: rate, parameters, inputs, reset, params file, clocks."""
 
+import os
 import signal
 import time
 
@@ -60,6 +61,37 @@ def test_joint_states_at_rate_with_both_joints(probe, sim):
     steps = {b - a for a, b in zip(stamps, stamps[1:])}
     assert all(d > 0 and d % 1_000_000 == 0 for d in steps), sorted(steps)[:5]
     assert sim.alive()
+
+
+def _threads(pid):
+    """Return {tid: (name, policy, priority)} of process ``pid``'s threads."""
+    out = {}
+    for tid in os.listdir(f'/proc/{pid}/task'):
+        try:
+            with open(f'/proc/{pid}/task/{tid}/comm') as f:
+                name = f.read().strip()
+            out[int(tid)] = (name, os.sched_getscheduler(int(tid)),
+                             os.sched_getparam(int(tid)).sched_priority)
+        except OSError:
+            pass                        # the thread ended meanwhile
+    return out
+
+
+def test_the_fast_dds_event_thread_runs_at_the_loops_priority(probe, sim):
+    # A dead reader's removal, done by that thread under the writers' locks, stalled
+    # the SCHED_FIFO loop while the thread sat preempted at normal priority.
+    probe.spin_until(lambda: 'as the loop' in sim.log() or 'not permitted' in sim.log(),
+                     20.0, "sim_node's scheduling log line")
+    if 'not permitted' in sim.log():
+        pytest.skip('SCHED_FIFO not permitted here: ' + sim.log())
+    threads = _threads(sim.proc.pid)
+    events = [t for t in threads.values() if t[0].startswith('dds.ev.')]
+    assert events, sorted(t[0] for t in threads.values())
+    assert all(t[1:] == (os.SCHED_FIFO, 50) for t in events), events
+    # The loop thread, and no other: the receive threads stay at normal priority.
+    fifo = sorted(t[0] for t in threads.values() if t[1] == os.SCHED_FIFO)
+    assert fifo == sorted(['python'] + [t[0] for t in events]), threads
+    assert 'dds.ev.0 at SCHED_FIFO 50, as the loop' in sim.log()
 
 
 def test_live_parameter_changes_are_validated(probe, sim):

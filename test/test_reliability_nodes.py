@@ -8,6 +8,8 @@ closest name.  Nodes run as real processes (ros_harness), except the LoopThread 
 test, which runs in-process on its own context.
 """
 
+import ctypes
+import os
 import signal
 import subprocess
 import sys
@@ -19,7 +21,8 @@ import rclpy
 from rclpy.context import Context
 from ros_harness import child_env, DOMAIN_ID, NodeProcess, Probe
 
-from swg_actuator.nodes.loop_thread import GIL_SWITCH_S, LoopThread, loop_failures
+from swg_actuator.nodes.loop_thread import (GIL_SWITCH_S, LoopThread, loop_failures,
+                                            raise_middleware_threads)
 
 
 @pytest.fixture
@@ -78,6 +81,44 @@ def test_loop_thread_stopped_or_shut_down_is_no_failure(cpython_switch_interval)
     node.destroy_node()
     assert not loop.is_alive() and loop.failure is None and not stopped.is_set()
     assert loop_failures(context) == []
+
+
+def _named_thread(name):
+    """Start a thread whose kernel name is ``name``; return (tid, stop event, thread)."""
+    ready, stop, tid = threading.Event(), threading.Event(), []
+
+    def run():
+        ctypes.CDLL(None).prctl(15, name.encode(), 0, 0, 0)     # PR_SET_NAME
+        tid.append(threading.get_native_id())
+        ready.set()
+        stop.wait(10.0)
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    assert ready.wait(5.0)
+    return tid[0], stop, thread
+
+
+def test_middleware_threads_are_raised_by_name_and_refusals_said():
+    tid, stop, thread = _named_thread('dds.ev.7')
+    other, stop_other, thread_other = _named_thread('dds.udp.7400')
+    try:
+        assert raise_middleware_threads(0) == ([], '')
+        raised, why = raise_middleware_threads(3)
+        if 'not permitted' in why:
+            assert raised == [] and 'dds.ev.7' in why and 'SCHED_FIFO 3' in why, why
+        else:
+            assert (raised, why) == (['dds.ev.7'], '')
+            assert os.sched_getscheduler(tid) == os.SCHED_FIFO
+            assert os.sched_getparam(tid).sched_priority == 3
+        assert os.sched_getscheduler(other) == os.SCHED_OTHER     # receive threads stay
+        assert raise_middleware_threads(3, prefixes=('nothing.',)) == (
+            [], 'no middleware thread named nothing.*: left at normal priority')
+        assert 'not listed' in raise_middleware_threads(3, task_dir='/nonexistent')[1]
+    finally:
+        stop.set()
+        stop_other.set()
+        thread.join()
+        thread_other.join()
 
 
 def test_polled_subscription_counts_whatever_the_decoder_raises():

@@ -7,6 +7,17 @@ The process's GIL switch interval is cut to :data:`GIL_SWITCH_S`: a loop thread 
 wakes while the executor thread runs Python (a diagnostics callback, a parameter
 set) waits for the GIL up to that interval, 5 ms by CPython's default.
 
+Priority inversion.  The loop writes its topics itself, under each Fast DDS writer's
+lock, and Fast DDS's event thread takes the same lock for its timed work: heartbeats,
+and the lease check that drops a dead peer's readers from this process's writers.  At
+normal priority on a busy machine that thread can be preempted holding the lock, and
+the SCHED_FIFO loop then waits for it: a dead recorder's removal, 18 s after its
+SIGKILL, stalled sim_node up to 15.3 ms in a 1-hour soak (docs/analysis.md).  A loop
+thread with a real-time priority therefore gives this process's middleware threads
+named in :data:`MIDDLEWARE_THREADS` the same priority (:func:`raise_middleware_threads`;
+Fast DDS 2.14's XML ``timed_events_thread`` setting left that thread at normal
+priority).
+
 Supervision.  A loop that dies (a bug: the wire's data never raises here) must not
 leave a node that looks healthy: :class:`LoopThread` logs one line, records the
 failure (:func:`loop_failures`) and shuts the node's context down, so the executor
@@ -20,7 +31,7 @@ import threading
 import rclpy
 
 __all__ = ['LoopThread', 'reduce_timer_slack', 'set_realtime_priority', 'loop_failures',
-           'describe_error', 'GIL_SWITCH_S']
+           'describe_error', 'GIL_SWITCH_S', 'MIDDLEWARE_THREADS', 'raise_middleware_threads']
 
 #: GIL switch interval (s) of a process with a loop thread.  sim_node's p99 publish
 #: jitter under the ros2_control emulation (bench/bench_robot_loop.py, 2026-12-15,
@@ -54,6 +65,62 @@ def set_realtime_priority(priority: int) -> str:
     return ''
 
 
+#: Names (their start, as in ``/proc/self/task/<tid>/comm``) of the middleware threads
+#: that take the locks of the writers a loop thread writes with, given the loop's
+#: SCHED_FIFO priority.  Fast DDS names its participant's event thread ``dds.ev.<n>``
+#: (Fast DDS 2.14.5, ``ResourceEvent``).  Its receive threads (``dds.udp.<port>``) are
+#: left at normal priority: a flood from a peer would run there at real-time priority.
+MIDDLEWARE_THREADS = ('dds.ev.',)
+
+
+def raise_middleware_threads(priority: int, prefixes=MIDDLEWARE_THREADS,
+                             task_dir='/proc/self/task'):
+    """Give this process's threads named ``prefixes*`` SCHED_FIFO ``priority``.
+
+    Parameters
+    ----------
+    priority : int
+        SCHED_FIFO priority (1–99); 0 or less changes nothing.
+    prefixes : tuple of str
+        Starts of the thread names to raise (default :data:`MIDDLEWARE_THREADS`).
+    task_dir : str
+        The process's thread directory (``/proc/self/task``).
+
+    Returns
+    -------
+    (list of str, str)
+        The names of the threads now at that priority, and '' or why some or all
+        were not raised (none found, or not permitted).
+    """
+    if priority <= 0:
+        return [], ''
+    raised, refused = [], []
+    try:
+        tids = sorted(os.listdir(task_dir), key=lambda t: int(t) if t.isdigit() else 0)
+    except OSError as exc:
+        return [], f'threads not listed ({exc.strerror}): {", ".join(prefixes)} left as they are'
+    for tid in tids:
+        try:
+            with open(os.path.join(task_dir, tid, 'comm')) as f:
+                name = f.read().strip()
+        except OSError:
+            continue                    # the thread ended meanwhile
+        if not name.startswith(tuple(prefixes)):
+            continue
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError, ValueError) as exc:
+            refused.append(f'{name} ({exc})')
+            continue
+        raised.append(name)
+    if refused:
+        return raised, f'SCHED_FIFO {priority} not permitted for {", ".join(refused)}'
+    if not raised:
+        return [], (f'no middleware thread named {", ".join(p + "*" for p in prefixes)}: '
+                    'left at normal priority')
+    return raised, ''
+
+
 def describe_error(exc: BaseException) -> str:
     """Return one line: the exception, its message and where it was raised (file:line)."""
     tb = exc.__traceback__
@@ -85,7 +152,9 @@ class LoopThread:
     """A node's real-time loop: ``once()`` is called until :meth:`stop` or shutdown.
 
     The thread takes 1 µs timer slack and, for ``priority`` > 0, SCHED_FIFO (a
-    refusal is logged as a warning); starting it sets the process's GIL switch
+    refusal is logged as a warning), and then gives the process's
+    :data:`MIDDLEWARE_THREADS` the same priority (one info line names them; a
+    refusal or none found is a warning); starting it sets the process's GIL switch
     interval to at most :data:`GIL_SWITCH_S`.  An exception from ``once()`` while the node
     runs ends the loop loudly: one error line is logged, the reason is kept in
     :attr:`failure` and :func:`loop_failures`, and ``on_failure(node)`` is called,
@@ -143,6 +212,13 @@ class LoopThread:
         why = set_realtime_priority(self._priority)
         if why:
             self._node.get_logger().warn(why)
+        elif self._priority > 0:
+            raised, why = raise_middleware_threads(self._priority)
+            if why:
+                self._node.get_logger().warn(why)
+            if raised:
+                self._node.get_logger().info(
+                    f'{", ".join(raised)} at SCHED_FIFO {self._priority}, as the loop')
         while self._alive():
             try:
                 self._once()
