@@ -77,21 +77,22 @@ def _threads(pid):
     return out
 
 
-def test_the_fast_dds_event_thread_runs_at_the_loops_priority(probe, sim):
+def test_the_fast_dds_event_thread_runs_just_below_the_loops_priority(probe, sim):
     # A dead reader's removal, done by that thread under the writers' locks, stalled
     # the SCHED_FIFO loop while the thread sat preempted at normal priority.
-    probe.spin_until(lambda: 'as the loop' in sim.log() or 'not permitted' in sim.log(),
+    probe.spin_until(lambda: 'below the loop' in sim.log() or 'not permitted' in sim.log(),
                      20.0, "sim_node's scheduling log line")
     if 'not permitted' in sim.log():
         pytest.skip('SCHED_FIFO not permitted here: ' + sim.log())
     threads = _threads(sim.proc.pid)
     events = [t for t in threads.values() if t[0].startswith('dds.ev.')]
     assert events, sorted(t[0] for t in threads.values())
-    assert all(t[1:] == (os.SCHED_FIFO, 50) for t in events), events
+    assert all(t[1:] == (os.SCHED_FIFO, 49) for t in events), events      # one below
     # The loop thread, and no other: the receive threads stay at normal priority.
     fifo = sorted(t[0] for t in threads.values() if t[1] == os.SCHED_FIFO)
     assert fifo == sorted(['python'] + [t[0] for t in events]), threads
-    assert 'dds.ev.0 at SCHED_FIFO 50, as the loop' in sim.log()
+    assert ('python', os.SCHED_FIFO, 50) in threads.values()                 # the loop
+    assert 'dds.ev.0 at SCHED_FIFO 49, one below the loop' in sim.log()
 
 
 def test_live_parameter_changes_are_validated(probe, sim):

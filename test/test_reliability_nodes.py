@@ -22,7 +22,7 @@ from rclpy.context import Context
 from ros_harness import child_env, DOMAIN_ID, NodeProcess, Probe
 
 from swg_actuator.nodes.loop_thread import (GIL_SWITCH_S, LoopThread, loop_failures,
-                                            raise_middleware_threads)
+                                            middleware_priority, raise_middleware_threads)
 
 
 @pytest.fixture
@@ -96,6 +96,10 @@ def _named_thread(name):
     thread.start()
     assert ready.wait(5.0)
     return tid[0], stop, thread
+
+
+def test_middleware_threads_run_one_below_the_loop_above_normal_threads():
+    assert [middleware_priority(p) for p in (0, 1, 2, 50, 99)] == [0, 1, 1, 49, 98]
 
 
 def test_middleware_threads_are_raised_by_name_and_refusals_said():

@@ -14,9 +14,13 @@ normal priority on a busy machine that thread can be preempted holding the lock,
 the SCHED_FIFO loop then waits for it: a dead recorder's removal, 18 s after its
 SIGKILL, stalled sim_node up to 15.3 ms in a 1-hour soak (docs/analysis.md).  A loop
 thread with a real-time priority therefore gives this process's middleware threads
-named in :data:`MIDDLEWARE_THREADS` the same priority (:func:`raise_middleware_threads`;
-Fast DDS 2.14's XML ``timed_events_thread`` setting left that thread at normal
-priority).
+named in :data:`MIDDLEWARE_THREADS` SCHED_FIFO one step below its own
+(:func:`middleware_priority`, :func:`raise_middleware_threads`): above every normal
+thread, so never preempted holding the lock by one, and below the loop, which takes
+the CPU back from it (at equal FIFO priorities a thread runs until it blocks: the
+event threads of sim_node and controller_node, dropping the same dead reader at the
+same moment, could hold both cores while the loop waited).  Fast DDS 2.14's XML
+``timed_events_thread`` setting left that thread at normal priority.
 
 Supervision.  A loop that dies (a bug: the wire's data never raises here) must not
 leave a node that looks healthy: :class:`LoopThread` logs one line, records the
@@ -31,7 +35,8 @@ import threading
 import rclpy
 
 __all__ = ['LoopThread', 'reduce_timer_slack', 'set_realtime_priority', 'loop_failures',
-           'describe_error', 'GIL_SWITCH_S', 'MIDDLEWARE_THREADS', 'raise_middleware_threads']
+           'describe_error', 'GIL_SWITCH_S', 'MIDDLEWARE_THREADS', 'middleware_priority',
+           'raise_middleware_threads']
 
 #: GIL switch interval (s) of a process with a loop thread.  sim_node's p99 publish
 #: jitter under the ros2_control emulation (bench/bench_robot_loop.py, 2026-12-15,
@@ -66,11 +71,19 @@ def set_realtime_priority(priority: int) -> str:
 
 
 #: Names (their start, as in ``/proc/self/task/<tid>/comm``) of the middleware threads
-#: that take the locks of the writers a loop thread writes with, given the loop's
-#: SCHED_FIFO priority.  Fast DDS names its participant's event thread ``dds.ev.<n>``
+#: that take the locks of the writers a loop thread writes with, given SCHED_FIFO
+#: :func:`middleware_priority`.  Fast DDS names its participant's event thread ``dds.ev.<n>``
 #: (Fast DDS 2.14.5, ``ResourceEvent``).  Its receive threads (``dds.udp.<port>``) are
 #: left at normal priority: a flood from a peer would run there at real-time priority.
 MIDDLEWARE_THREADS = ('dds.ev.',)
+
+
+def middleware_priority(loop_priority: int) -> int:
+    """Return the SCHED_FIFO priority of the middleware threads: one below the loop's.
+
+    ``max(1, loop_priority - 1)``; 0 (leave them) when the loop's is 0.
+    """
+    return max(1, loop_priority - 1) if loop_priority > 0 else 0
 
 
 def raise_middleware_threads(priority: int, prefixes=MIDDLEWARE_THREADS,
@@ -153,7 +166,7 @@ class LoopThread:
 
     The thread takes 1 µs timer slack and, for ``priority`` > 0, SCHED_FIFO (a
     refusal is logged as a warning), and then gives the process's
-    :data:`MIDDLEWARE_THREADS` the same priority (one info line names them; a
+    :data:`MIDDLEWARE_THREADS` :func:`middleware_priority` (one info line names them; a
     refusal or none found is a warning); starting it sets the process's GIL switch
     interval to at most :data:`GIL_SWITCH_S`.  An exception from ``once()`` while the node
     runs ends the loop loudly: one error line is logged, the reason is kept in
@@ -213,12 +226,13 @@ class LoopThread:
         if why:
             self._node.get_logger().warn(why)
         elif self._priority > 0:
-            raised, why = raise_middleware_threads(self._priority)
+            priority = middleware_priority(self._priority)
+            raised, why = raise_middleware_threads(priority)
             if why:
                 self._node.get_logger().warn(why)
             if raised:
                 self._node.get_logger().info(
-                    f'{", ".join(raised)} at SCHED_FIFO {self._priority}, as the loop')
+                    f'{", ".join(raised)} at SCHED_FIFO {priority}, one below the loop')
         while self._alive():
             try:
                 self._once()

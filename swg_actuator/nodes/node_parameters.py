@@ -34,8 +34,8 @@ _JOINT_NAMES = (
 _LOOP_THREAD = (
     ParamSpec('thread_priority', 50, '1',
               'SCHED_FIFO priority of the loop thread (as ros2_control\'s controller '
-              'manager uses) and of the Fast DDS event thread that shares its writers\' '
-              'locks; 0 = normal scheduling; if not permitted the node warns and '
+              'manager uses); the Fast DDS event thread, which takes its writers\' locks, '
+              'gets one less; 0 = normal scheduling; if not permitted the node warns and '
               'runs with normal scheduling', minimum=0, maximum=99, read_only=True),
 )
 
