@@ -12,6 +12,7 @@ BENCHES = [
     ['bench_robot_loop.py', '--duration', '10'],
     ['bench_recorder.py', '--duration', '10', '--rates', '1000'],
     ['bench_soak.py', '--duration', '600'],
+    ['bench_removal.py', '--cycles', '18'],
 ]
 
 
