@@ -37,7 +37,6 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -47,7 +46,7 @@ from rclpy.context import Context
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench_soak import _Probe, _start  # noqa: E402
+from bench_soak import _Probe, _start, isolated_run  # noqa: E402
 from swg_actuator.nodes.fastdds import configure_fastdds  # noqa: E402
 from swg_actuator.nodes.loop_thread import (MIDDLEWARE_THREADS,  # noqa: E402
                                             middleware_priority)
@@ -153,13 +152,7 @@ def run(cycles=12, readers=4, hogs=2, window=2.0, priority=50, out_dir=None,
     A cycle whose readers do not match, or are not removed, in time ends the run:
     ``failure`` says which and why, and the cycles before it are kept.
     """
-    domain = (os.getpid() % 100) + 101
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONPATH=str(ROOT))
-    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    out = Path(out_dir or tempfile.mkdtemp(prefix='swg_removal_'))
-    out.mkdir(parents=True, exist_ok=True)
-    log = open(out / 'nodes.log', 'ab')
+    domain, env, out, log = isolated_run(out_dir, 'swg_removal_', 101)
     configure_fastdds(reader_queues=True)
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)

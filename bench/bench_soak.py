@@ -115,6 +115,23 @@ def _start(module, args, env, log):
     return subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
 
 
+def isolated_run(out_dir, prefix, domain_offset=1):
+    """Give this process and its children a ROS domain of their own; open the node log.
+
+    The domain is ``pid % 100 + domain_offset``, discovery on localhost; the nodes'
+    output goes to ``nodes.log`` in ``out_dir`` (a new temporary directory named
+    ``prefix*`` when None).  Returns (domain, the children's environment, the
+    directory, the open log).
+    """
+    domain = (os.getpid() % 100) + domain_offset
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONPATH=str(ROOT))
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    out = Path(out_dir or tempfile.mkdtemp(prefix=prefix))
+    out.mkdir(parents=True, exist_ok=True)
+    return domain, env, out, open(out / 'nodes.log', 'ab')
+
+
 def _slope_mib_per_h(samples, t_from=0.0):
     pts = [(t, m) for t, m in samples if t >= t_from and m == m]
     if len(pts) < 3:
@@ -388,13 +405,7 @@ def run(duration=600.0, kill_every=30.0, out_dir=None, split_duration=60.0,
     default, every loop topic).
     """
     rec_args = [] if topics is None else ['-p', f'topics:=[{",".join(topics)}]']
-    domain = (os.getpid() % 100) + 1
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONPATH=str(ROOT))
-    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-    out = Path(out_dir or tempfile.mkdtemp(prefix='swg_soak_'))
-    out.mkdir(parents=True, exist_ok=True)
-    log = open(out / 'nodes.log', 'ab')
+    domain, env, out, log = isolated_run(out_dir, 'swg_soak_')
     configure_fastdds(reader_queues=True)   # the probe as the recorder: UDP, 10 s queues
     ctx = Context()
     rclpy.init(context=ctx, domain_id=domain)

@@ -98,6 +98,35 @@ def _named_thread(name):
     return tid[0], stop, thread
 
 
+_SIGINT_IN_A_TAKE = """
+import os, signal
+import rclpy
+from swg_actuator.nodes import runtime
+
+class Executor:
+    def spin(self):
+        signal.signal(signal.SIGINT, runtime._interrupt)
+        try:
+            os.kill(os.getpid(), signal.SIGINT)    # lands in a message's conversion
+            signal.pause()
+        except KeyboardInterrupt:                  # which pybind11 reports as this
+            raise RuntimeError("Unable to convert call argument '0' to Python object")
+
+rclpy.init()
+runtime.spin(Executor())
+print('clean stop', runtime.stop_asked(), rclpy.ok())
+"""
+
+
+def test_a_sigint_that_lands_inside_a_take_is_a_clean_stop():
+    # controller_node exited 1 at SIGINT once in a clean-clone suite: "stopped:
+    # RuntimeError: Unable to convert call argument '0' ... in _take_subscription"
+    done = subprocess.run([sys.executable, '-c', _SIGINT_IN_A_TAKE], env=child_env(),
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == 'clean stop True True'
+
+
 def test_middleware_threads_run_one_below_the_loop_above_normal_threads():
     assert [middleware_priority(p) for p in (0, 1, 2, 50, 99)] == [0, 1, 1, 49, 98]
 

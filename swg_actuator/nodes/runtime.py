@@ -68,18 +68,31 @@ def spin(executor) -> None:
     A SIGINT/SIGTERM that lands while the executor builds its wait set makes
     rclpy raise ``RCLError: ... context is not valid`` instead of
     ``ExternalShutdownException`` (seen about once in five SIGTERMs here).
-    Once the context is shut down that is a clean stop, not a crash.
+    Once the context is shut down that is a clean stop, not a crash.  So is any
+    exception after a stop was asked (:func:`stop_asked`): a SIGINT whose
+    KeyboardInterrupt rose inside pybind11's conversion of a taken message reached
+    here as ``RuntimeError: Unable to convert call argument '0' to Python object``
+    (controller_node exited 1 once in a clean-clone suite).
     """
     try:
         executor.spin()
     except Exception:
-        if rclpy.ok():
+        if rclpy.ok() and not stop_asked():
             raise
+
+
+def stop_asked() -> bool:
+    """Return True once SIGINT/SIGTERM asked this process to stop."""
+    return bool(_STOP_ASKED)
+
+
+_STOP_ASKED = []         # signals that started the shutdown (_interrupt)
 
 
 def _interrupt(signum, frame):
     # The first SIGINT/SIGTERM starts the shutdown; a second one (Ctrl-C twice, or
     # launch's SIGTERM) must not land inside it as another KeyboardInterrupt.
+    _STOP_ASKED.append(signum)
     _quiet_signals()
     raise KeyboardInterrupt
 
@@ -237,7 +250,7 @@ def run_node(factory, name, args=None, own_signals=False, schemas=None,
               flush=True)
         code = 2
     except Exception as exc:  # noqa: BLE001 - one line and exit 1, not a traceback
-        if rclpy.ok():          # else a signal shut the context down under start-up
+        if rclpy.ok() and not stop_asked():   # else a signal stopped it under start-up
             print(f'{name}: stopped: {describe_error(exc)}', file=sys.stderr, flush=True)
             code = 1
     finally:
