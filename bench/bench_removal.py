@@ -49,7 +49,7 @@ sys.path.insert(0, str(ROOT))
 from bench_soak import _Probe, _start, isolated_run  # noqa: E402
 from swg_actuator.nodes.fastdds import configure_fastdds  # noqa: E402
 from swg_actuator.nodes.loop_thread import (MIDDLEWARE_THREADS,  # noqa: E402
-                                            middleware_priority)
+                                            middleware_priority, threads_named)
 
 __all__ = ['main', 'run', 'worst_period_ms', 'SETTINGS']
 
@@ -82,15 +82,7 @@ _HOG = 'while True: pass'
 
 def _event_threads(pid):
     """Return the tids of process ``pid``'s middleware threads (MIDDLEWARE_THREADS)."""
-    tids = []
-    for tid in os.listdir(f'/proc/{pid}/task'):
-        try:
-            name = Path(f'/proc/{pid}/task/{tid}/comm').read_text().strip()
-        except OSError:
-            continue
-        if name.startswith(MIDDLEWARE_THREADS):
-            tids.append(int(tid))
-    return tids
+    return [tid for tid, _ in threads_named(MIDDLEWARE_THREADS, f'/proc/{pid}/task')]
 
 
 def _set_event_threads(pid, setting, priority):

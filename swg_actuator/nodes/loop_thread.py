@@ -36,7 +36,7 @@ import rclpy
 
 __all__ = ['LoopThread', 'reduce_timer_slack', 'set_realtime_priority', 'loop_failures',
            'describe_error', 'GIL_SWITCH_S', 'MIDDLEWARE_THREADS', 'middleware_priority',
-           'raise_middleware_threads']
+           'raise_middleware_threads', 'threads_named']
 
 #: GIL switch interval (s) of a process with a loop thread.  sim_node's p99 publish
 #: jitter under the ros2_control emulation (bench/bench_robot_loop.py, 2026-12-15,
@@ -86,6 +86,24 @@ def middleware_priority(loop_priority: int) -> int:
     return max(1, loop_priority - 1) if loop_priority > 0 else 0
 
 
+def threads_named(prefixes=MIDDLEWARE_THREADS, task_dir='/proc/self/task'):
+    """Return [(tid, name)] of the threads in ``task_dir`` whose name starts with ``prefixes``.
+
+    ``task_dir``: a process's thread directory (``/proc/<pid>/task``); raises OSError
+    when it cannot be listed.  A thread that ends while it is read is left out.
+    """
+    found = []
+    for tid in os.listdir(task_dir):
+        try:
+            with open(os.path.join(task_dir, tid, 'comm')) as f:
+                name = f.read().strip()
+        except OSError:
+            continue                    # the thread ended meanwhile
+        if name.startswith(tuple(prefixes)):
+            found.append((int(tid), name))
+    return sorted(found)
+
+
 def raise_middleware_threads(priority: int, prefixes=MIDDLEWARE_THREADS,
                              task_dir='/proc/self/task'):
     """Give this process's threads named ``prefixes*`` SCHED_FIFO ``priority``.
@@ -109,19 +127,12 @@ def raise_middleware_threads(priority: int, prefixes=MIDDLEWARE_THREADS,
         return [], ''
     raised, refused = [], []
     try:
-        tids = sorted(os.listdir(task_dir), key=lambda t: int(t) if t.isdigit() else 0)
+        threads = threads_named(prefixes, task_dir)
     except OSError as exc:
         return [], f'threads not listed ({exc.strerror}): {", ".join(prefixes)} left as they are'
-    for tid in tids:
+    for tid, name in threads:
         try:
-            with open(os.path.join(task_dir, tid, 'comm')) as f:
-                name = f.read().strip()
-        except OSError:
-            continue                    # the thread ended meanwhile
-        if not name.startswith(tuple(prefixes)):
-            continue
-        try:
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
         except (OSError, AttributeError, ValueError) as exc:
             refused.append(f'{name} ({exc})')
             continue
